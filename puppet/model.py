@@ -1,0 +1,375 @@
+"""The PCA face model: a mean face, orthonormal components and their standard deviations.
+
+A face is ``V = f + sum_i c_i s_i e_i``. The paper writes the weights against the eigenvalue itself; we weight each
+eigenvector by the square root of its eigenvalue, the component's standard deviation ``s_i``, so that a coefficient
+``c_i`` is measured in units of sigma: ``c = 1`` is one standard deviation of the captured motion, and the valid
+space (per-component limits and a Mahalanobis limit) is a box and a ball in those units.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+FORMAT_VERSION = 1
+"""Version of the ``.npz`` layout written by :meth:`FaceModel.save`; files from a newer version are refused."""
+
+Solver = Literal["auto", "covariance", "gram", "svd", "randomized"]
+
+DEFAULT_LIMIT = 3.0
+"""Default per-component limit, in sigma."""
+
+
+class ModelError(ValueError):
+    """A face model could not be fitted, loaded or used; the message says why and what to do."""
+
+
+def chi_quantile(k: int, p: float = 0.9973) -> float:
+    """Radius of the ball holding fraction ``p`` of a k-dimensional standard normal (the 3-sigma analogue)."""
+    from scipy.stats import chi2
+
+    return float(np.sqrt(chi2.ppf(p, k)))
+
+
+def _flip_signs(components: np.ndarray) -> np.ndarray:
+    """Make each row's largest-magnitude entry positive, so that a fit is deterministic whatever the solver."""
+    idx = np.argmax(np.abs(components), axis=1)
+    signs = np.sign(components[np.arange(len(components)), idx])
+    signs[signs == 0] = 1.0
+    return components * signs[:, None]
+
+
+def _choose_k(variances: np.ndarray, total: float, variance: float) -> int:
+    ratio = np.cumsum(variances) / total if total > 0 else np.ones_like(variances)
+    return int(min(len(variances), np.searchsorted(ratio, variance - 1e-12) + 1))
+
+
+def _solve_covariance(Xc: np.ndarray, k: int | None) -> tuple[np.ndarray, np.ndarray]:
+    n = Xc.shape[0]
+    cov = Xc.T @ Xc
+    cov /= n - 1
+    w, v = np.linalg.eigh(cov)
+    order = np.argsort(w)[::-1]
+    w, v = w[order], v[:, order]
+    if k is not None:
+        w, v = w[:k], v[:, :k]
+    return np.clip(w, 0.0, None), v.T
+
+
+def _solve_gram(Xc: np.ndarray, k: int | None) -> tuple[np.ndarray, np.ndarray]:
+    import scipy.linalg
+
+    n = Xc.shape[0]
+    gram = Xc @ Xc.T
+    if k is not None and k < n:
+        w, u = scipy.linalg.eigh(gram, subset_by_index=(n - k, n - 1), driver="evr", overwrite_a=True)
+    else:
+        w, u = scipy.linalg.eigh(gram, overwrite_a=True)
+    order = np.argsort(w)[::-1]
+    w, u = np.clip(w[order], 0.0, None), u[:, order]
+    keep = w > w[0] * 1e-12 if len(w) else w > 0
+    w, u = w[keep], u[:, keep]
+    comps = (u.T @ Xc) / np.sqrt(w)[:, None]
+    return w / (n - 1), comps
+
+
+def _solve_svd(Xc: np.ndarray, k: int | None) -> tuple[np.ndarray, np.ndarray]:
+    n = Xc.shape[0]
+    _, s, vt = np.linalg.svd(Xc, full_matrices=False)
+    if k is not None:
+        s, vt = s[:k], vt[:k]
+    return s**2 / (n - 1), vt
+
+
+def _solve_randomized(
+    Xc: np.ndarray, k: int, oversample: int = 10, power_iters: int = 4, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Halko, Martinsson and Tropp's randomized range finder with QR-stabilised power iterations."""
+    n, d = Xc.shape
+    rng = np.random.default_rng(seed)
+    ell = min(k + oversample, n, d)
+    q = Xc @ rng.standard_normal((d, ell))
+    q, _ = np.linalg.qr(q)
+    for _ in range(power_iters):
+        z, _ = np.linalg.qr(Xc.T @ q)
+        q, _ = np.linalg.qr(Xc @ z)
+    b = q.T @ Xc
+    _, s, vt = np.linalg.svd(b, full_matrices=False)
+    return s[:k] ** 2 / (n - 1), vt[:k]
+
+
+def pick_solver(n: int, d: int, k: int | None) -> str:
+    """The solver ``fit`` uses for an (n, d) matrix: covariance eigh for small d, else Gram, SVD or randomized."""
+    if d <= 1024 and d <= 4 * n:
+        return "covariance"
+    if k is not None and k <= min(n, d) // 8 and n * d >= 2_000_000:
+        return "randomized"
+    return "gram" if d > n else "svd"
+
+
+@dataclass
+class FaceModel:
+    """A fitted PCA face: ``mean`` (D,), ``components`` (k, D) orthonormal rows, ``stddev`` (k,) in the data's
+    units, ``explained_variance_ratio`` (k,), the valid space (``limits`` in sigma per component and
+    ``max_norm``, the Mahalanobis radius), and ``metadata`` (names, links, rate, units, source and its hash)."""
+
+    mean: np.ndarray
+    components: np.ndarray
+    stddev: np.ndarray
+    explained_variance_ratio: np.ndarray
+    metadata: dict = field(default_factory=dict)
+    limits: np.ndarray | None = None
+    max_norm: float | None = None
+
+    def __post_init__(self) -> None:
+        self.mean = np.asarray(self.mean, dtype=np.float64).ravel()
+        self.components = np.atleast_2d(np.asarray(self.components, dtype=np.float64))
+        self.stddev = np.asarray(self.stddev, dtype=np.float64).ravel()
+        self.explained_variance_ratio = np.asarray(self.explained_variance_ratio, dtype=np.float64).ravel()
+        k, d = self.components.shape
+        if self.mean.shape != (d,):
+            raise ModelError(f"mean has {self.mean.size} values for components of dimension {d}")
+        if self.stddev.shape != (k,) or self.explained_variance_ratio.shape != (k,):
+            raise ModelError(f"stddev and explained_variance_ratio must have {k} values, one per component")
+        if self.limits is None:
+            self.limits = np.full(k, DEFAULT_LIMIT)
+        self.limits = np.broadcast_to(np.asarray(self.limits, dtype=np.float64), (k,)).copy()
+        if self.max_norm is None:
+            self.max_norm = chi_quantile(k) if k else 0.0
+        self.max_norm = float(self.max_norm)
+        self._bases: dict[np.dtype, np.ndarray] = {}
+        self._proj: tuple[np.ndarray, np.ndarray] | None = None
+
+    # ------------------------------------------------------------------ shape
+    @property
+    def k(self) -> int:
+        """Number of components kept."""
+        return int(self.components.shape[0])
+
+    @property
+    def dim(self) -> int:
+        """D, the number of values in a face (3 per marker)."""
+        return int(self.components.shape[1])
+
+    @property
+    def names(self) -> list[str]:
+        """Marker names from the metadata (M1.. when the model carries none)."""
+        names = self.metadata.get("names")
+        return list(names) if names else [f"M{i + 1}" for i in range(self.dim // 3)]
+
+    # ------------------------------------------------------------------ fitting
+    @classmethod
+    def fit(
+        cls,
+        X: np.ndarray,
+        k: int | None = None,
+        variance: float = 0.99,
+        solver: Solver = "auto",
+        metadata: dict | None = None,
+    ) -> FaceModel:
+        """Fit a model to an (N, D) matrix of complete frames.
+
+        ``k`` fixes the number of components; otherwise the fewest that explain ``variance`` of the total are
+        kept. ``solver`` ``"auto"`` picks by shape (:func:`pick_solver`); every solver gives the same subspace.
+        """
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 2:
+            raise ModelError(f"fit expects an (N, D) matrix, got shape {X.shape}")
+        n, d = X.shape
+        if n < 2:
+            raise ModelError(f"need at least 2 frames to fit a model, got {n}")
+        if not np.isfinite(X).all():
+            raise ModelError("frames contain NaN or infinite values; fill gaps first (puppet.clean.fill_gaps)")
+        if k is not None and not 1 <= k <= min(n - 1, d):
+            raise ModelError(f"k={k} is out of range: choose 1..{min(n - 1, d)} for {n} frames of {d} values")
+        if k is None and not 0 < variance <= 1:
+            raise ModelError(f"variance fraction must be in (0, 1], got {variance}")
+        mean = X.mean(axis=0)
+        Xc = X - mean
+        total = float(np.einsum("ij,ij->", Xc, Xc) / (n - 1))
+        chosen = pick_solver(n, d, k) if solver == "auto" else solver
+        small = n * d <= 400_000
+        with threadpool_limits(1 if small else None):
+            if chosen == "covariance":
+                var, comps = _solve_covariance(Xc, None)
+            elif chosen == "gram":
+                var, comps = _solve_gram(Xc, k)
+            elif chosen == "svd":
+                var, comps = _solve_svd(Xc, k)
+            elif chosen == "randomized":
+                if k is None:
+                    var, comps = cls._randomized_to_fraction(Xc, total, variance)
+                else:
+                    var, comps = _solve_randomized(Xc, k)
+            else:
+                raise ModelError(f"unknown solver {solver!r}: use auto, covariance, gram, svd or randomized")
+        rank = min(n - 1, d)
+        var, comps = var[:rank], comps[:rank]
+        if k is None:
+            k = _choose_k(var, total, variance)
+        var, comps = var[:k], comps[:k]
+        comps = _flip_signs(comps)
+        ratio = var / total if total > 0 else np.zeros_like(var)
+        meta = dict(metadata or {})
+        meta.setdefault("solver", chosen)
+        meta.setdefault("n_frames", n)
+        return cls(mean, comps, np.sqrt(var), ratio, meta)
+
+    @staticmethod
+    def _randomized_to_fraction(Xc: np.ndarray, total: float, variance: float) -> tuple[np.ndarray, np.ndarray]:
+        n, d = Xc.shape
+        k = 32
+        while True:
+            var, comps = _solve_randomized(Xc, min(k, n, d))
+            if var.sum() >= variance * total or k >= min(n, d) // 4:
+                break
+            k *= 2
+        if var.sum() < variance * total:
+            return _solve_gram(Xc, None) if d > n else _solve_svd(Xc, None)
+        return var, comps
+
+    # ------------------------------------------------------------------ run time
+    def basis(self, dtype: np.dtype | type = np.float32) -> np.ndarray:
+        """The (k + 1, D) run-time basis: rows ``s_i e_i``, then the mean, so ``[c, 1] @ basis`` is a face."""
+        dt = np.dtype(dtype)
+        b = self._bases.get(dt)
+        if b is None:
+            b = np.empty((self.k + 1, self.dim), dtype=dt)
+            b[: self.k] = self.components * self.stddev[:, None]
+            b[self.k] = self.mean
+            self._bases[dt] = b
+        return b
+
+    def reconstruct(
+        self, c: np.ndarray, out: np.ndarray | None = None, dtype: np.dtype | type = np.float32
+    ) -> np.ndarray:
+        """Faces from coefficients in sigma: ``c`` (k,) gives (D,), ``c`` (B, k) gives (B, D).
+
+        Float32 by default, as the frame loop and the GPU use it; pass ``dtype=np.float64`` for exact work and
+        ``out`` (a preallocated array of the result's shape and dtype) to write with no allocation.
+        """
+        basis = self.basis(dtype)
+        c = np.asarray(c)
+        if c.shape[-1] != self.k:
+            raise ModelError(f"expected {self.k} coefficients, got {c.shape[-1]}")
+        aug = np.empty(c.shape[:-1] + (self.k + 1,), dtype=basis.dtype)
+        aug[..., : self.k] = c
+        aug[..., self.k] = 1.0
+        if out is None:
+            return aug @ basis
+        return np.matmul(aug, basis, out=out)
+
+    def markers(self, c: np.ndarray, dtype: np.dtype | type = np.float64) -> np.ndarray:
+        """One face as (M, 3) marker positions (or (B, M, 3) for a batch)."""
+        v = self.reconstruct(c, dtype=dtype)
+        return v.reshape(v.shape[:-1] + (-1, 3))
+
+    def project(self, V: np.ndarray) -> np.ndarray:
+        """Coefficients in sigma of faces ``V`` ((D,) or (B, D)): the least-squares fit in the model's space."""
+        if self._proj is None:
+            p = self.components / self.stddev[:, None]
+            self._proj = (p, p @ self.mean)
+        p, pm = self._proj
+        V = np.asarray(V, dtype=np.float64)
+        if V.shape[-1] != self.dim:
+            raise ModelError(f"expected faces of {self.dim} values, got {V.shape[-1]}")
+        return V @ p.T - pm
+
+    def clamp(self, c: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Bring coefficients into the valid space: each inside +-limits, then the whole inside ``max_norm``.
+
+        The radial step only shrinks, so the per-component limits still hold after it. Works on (k,) or (B, k).
+        """
+        c = np.asarray(c)
+        out = np.clip(c, -self.limits, self.limits, out=out)
+        norm = np.sqrt(np.einsum("...i,...i->...", out, out))
+        scale = np.where(norm > self.max_norm, self.max_norm / np.maximum(norm, 1e-300), 1.0)
+        out *= scale[..., None] if out.ndim > 1 else scale
+        return out
+
+    def in_valid_space(self, c: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        """True where coefficients lie inside the per-component limits and the Mahalanobis limit."""
+        c = np.asarray(c)
+        box = np.all(np.abs(c) <= self.limits + tol, axis=-1)
+        return box & (np.linalg.norm(c, axis=-1) <= self.max_norm + tol)
+
+    def set_limits(self, limits: float | np.ndarray | None = None, max_norm: float | None = None) -> None:
+        """Change the valid space: per-component limits in sigma and the Mahalanobis radius."""
+        if limits is not None:
+            self.limits = np.broadcast_to(np.asarray(limits, dtype=np.float64), (self.k,)).copy()
+        if max_norm is not None:
+            self.max_norm = float(max_norm)
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | Path) -> None:
+        """Write the model as a versioned ``.npz`` (arrays plus a JSON ``metadata`` string; no pickles)."""
+        meta = dict(self.metadata)
+        meta["format_version"] = FORMAT_VERSION
+        np.savez(
+            path,
+            format_version=np.array(FORMAT_VERSION),
+            mean=self.mean,
+            components=self.components,
+            stddev=self.stddev,
+            explained_variance_ratio=self.explained_variance_ratio,
+            limits=self.limits,
+            max_norm=np.array(self.max_norm),
+            metadata=np.array(json.dumps(meta, sort_keys=True)),
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> FaceModel:
+        """Read a model written by :meth:`save`; a newer format version or a missing array is a ModelError."""
+        path = Path(path)
+        try:
+            data = np.load(path, allow_pickle=False)
+        except FileNotFoundError:
+            raise ModelError(f"{path}: no such model file") from None
+        except (OSError, ValueError) as exc:
+            raise ModelError(f"{path}: not a facepuppet model (.npz): {exc}") from None
+        with data:
+            version = int(data["format_version"]) if "format_version" in data else 1
+            if version > FORMAT_VERSION:
+                raise ModelError(
+                    f"{path}: written by model format version {version}, but this facepuppet reads up to "
+                    f"version {FORMAT_VERSION}; upgrade facepuppet to open it"
+                )
+            need = ["mean", "components", "stddev", "explained_variance_ratio"]
+            missing = [key for key in need if key not in data]
+            if missing:
+                raise ModelError(f"{path}: not a facepuppet model: missing {', '.join(missing)}")
+            try:
+                meta = json.loads(str(data["metadata"])) if "metadata" in data else {}
+            except json.JSONDecodeError as exc:
+                raise ModelError(f"{path}: metadata is not valid JSON: {exc}") from None
+            return cls(
+                data["mean"],
+                data["components"],
+                data["stddev"],
+                data["explained_variance_ratio"],
+                meta,
+                data["limits"] if "limits" in data else None,
+                float(data["max_norm"]) if "max_norm" in data else None,
+            )
+
+    def hash(self) -> str:
+        """SHA-256 of the model's arrays, so a take can say which face it was made with."""
+        h = hashlib.sha256()
+        for arr in (self.mean, self.components, self.stddev):
+            h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+        return h.hexdigest()
+
+
+def file_hash(path: str | Path) -> str:
+    """SHA-256 of a file's bytes, recorded in a model's metadata to say which capture it came from."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
