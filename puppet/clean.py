@@ -15,8 +15,21 @@ from scipy.interpolate import CubicSpline
 
 from .capture import Capture
 
-DEFAULT_MAX_INTERP_GAP = 10
-"""Gaps of up to this many frames, with data on both sides, are filled by cubic interpolation in time."""
+DEFAULT_INTERP_SECONDS = 0.05
+"""Gaps no longer than this, with data on both sides, are filled by cubic interpolation in time.
+
+Short, because speech moves fast: on the synthetic 15 fps speech capture, cubic interpolation of a single missing
+frame errs by about 1.2 mm RMS where PCA imputation from the other markers errs by 0.4 mm (the marker noise). At
+15 fps this means every gap goes to PCA; at 120 fps gaps of up to 6 frames are interpolated.
+"""
+
+MIN_VISIBLE_FOR_PCA = 0.5
+"""A frame needs this fraction of its markers for PCA imputation; gaps through emptier frames are interpolated."""
+
+
+def interp_gap_frames(rate: float, seconds: float = DEFAULT_INTERP_SECONDS) -> int:
+    """The longest gap, in frames at ``rate``, that :func:`fill_gaps` interpolates in time by default."""
+    return int(np.floor(seconds * rate + 1e-9))
 
 
 @dataclass(frozen=True)
@@ -94,29 +107,41 @@ def _interpolate(frames: np.ndarray, m: int, gaps: list[tuple[int, int]]) -> Non
                 frames[idx, m, axis] = np.interp(idx, t, frames[t, m, axis])
 
 
-def _pca_impute(flat: np.ndarray, mask: np.ndarray, rank: int | None = None, iters: int = 30) -> np.ndarray:
-    """Fill the True entries of ``mask`` in (N, D) ``flat`` by iterated low-rank PCA (EM-style imputation).
+def _pca_impute(
+    flat: np.ndarray, mask: np.ndarray, rank: int | None = None, iters: int = 20, keep: float = 0.999
+) -> np.ndarray:
+    """Fill the True entries of ``mask`` in (N, D) ``flat`` from the observed values of the same frame, by PCA.
 
-    Each round fits PCA to the current completed matrix and replaces the missing entries by the least-squares
-    reconstruction of each frame from its observed values, so a missing marker is predicted from the others.
+    The basis comes from the complete frames when there are enough of them, else from an EM loop over the
+    partly filled matrix. Each frame's missing values are the conditional mean under probabilistic PCA
+    (a ridge least-squares fit of the coefficients to the observed values, the prior being each component's
+    variance), which keeps a frame with few observed values from overshooting.
     """
     X = flat.copy()
     col_mean = np.nanmean(np.where(mask, np.nan, X), axis=0)
     col_mean = np.where(np.isfinite(col_mean), col_mean, 0.0)
     X[mask] = np.take(col_mean, np.nonzero(mask)[1])
     n, d = X.shape
-    if rank is None:
-        rank = max(1, min(12, n // 4, d // 4))
+    max_rank = rank if rank is not None else max(1, min(20, n // 4, d // 3))
+    complete = ~mask.any(axis=1)
+    from_complete = complete.sum() >= max(3 * max_rank, 20)
     rows = np.flatnonzero(mask.any(axis=1))
     prev = X[mask].copy()
-    for _ in range(iters):
-        mu = X.mean(axis=0)
-        _, _, vt = np.linalg.svd(X - mu, full_matrices=False)
-        E = vt[:rank]  # (r, D)
+    for _ in range(1 if from_complete else iters):
+        fit_rows = X[complete] if from_complete else X
+        mu = fit_rows.mean(axis=0)
+        _, sv, vt = np.linalg.svd(fit_rows - mu, full_matrices=False)
+        var = sv**2 / max(len(fit_rows) - 1, 1)
+        ratio = np.cumsum(var) / max(var.sum(), 1e-300)
+        r = int(min(max_rank, np.searchsorted(ratio, keep) + 1, len(var)))
+        noise = max(float(var[r:].mean()) if len(var) > r else 0.0, 1e-6 * float(var[0]), 1e-12)
+        E = vt[:r]
+        prior = noise / np.maximum(var[:r], 1e-300)
         for i in rows:
             obs = ~mask[i]
             Eo = E[:, obs]
-            c, *_ = np.linalg.lstsq(Eo.T, X[i, obs] - mu[obs], rcond=None)
+            A = Eo @ Eo.T + np.diag(prior)
+            c = np.linalg.solve(A, Eo @ (X[i, obs] - mu[obs]))
             X[i, ~obs] = mu[~obs] + c @ E[:, ~obs]
         cur = X[mask]
         if np.max(np.abs(cur - prev)) < 1e-6 * (1.0 + np.max(np.abs(cur))):
@@ -126,14 +151,17 @@ def _pca_impute(flat: np.ndarray, mask: np.ndarray, rank: int | None = None, ite
 
 
 def fill_gaps(
-    capture: Capture, max_interp_gap: int = DEFAULT_MAX_INTERP_GAP, pca_rank: int | None = None
+    capture: Capture, max_interp_gap: int | None = None, pca_rank: int | None = None
 ) -> tuple[Capture, FillReport]:
     """Fill every missing marker sample; return the filled capture and a report of each gap.
 
-    Gaps of at most ``max_interp_gap`` frames with data on both sides are interpolated with a cubic spline in
-    time. Longer gaps, and gaps at the start or end of the take, are imputed by PCA from the other markers. A
-    marker missing in every frame cannot be filled and stays NaN (reported as ``unfilled``).
+    Gaps of at most ``max_interp_gap`` frames (default: :func:`interp_gap_frames` of the capture's rate) with
+    data on both sides are interpolated with a cubic spline in time, and so are bounded gaps through frames that
+    lack too many markers for PCA. Other gaps, and gaps at the start or end of the take, are imputed by PCA from
+    the other markers. A marker missing in every frame cannot be filled and stays NaN (``unfilled``).
     """
+    if max_interp_gap is None:
+        max_interp_gap = interp_gap_frames(capture.rate)
     frames = capture.frames.copy()
     missing = capture.missing
     report = FillReport(n_frames=capture.n_frames, n_markers=capture.n_markers)
@@ -142,12 +170,15 @@ def fill_gaps(
     n = capture.n_frames
     runs = find_gaps(missing)
     never = missing.all(axis=0)
+    sparse = (~missing).mean(axis=1) < MIN_VISIBLE_FOR_PCA
     short: dict[int, list[tuple[int, int]]] = {}
     methods: dict[tuple[int, int], str] = {}
     for m, start, length in runs:
         if never[m]:
             methods[(m, start)] = "unfilled"
-        elif length <= max_interp_gap and start > 0 and start + length < n:
+        elif (
+            start > 0 and start + length < n and (length <= max_interp_gap or sparse[start : start + length].any())
+        ):
             short.setdefault(m, []).append((start, length))
             methods[(m, start)] = "cubic"
         else:
@@ -257,7 +288,7 @@ def clean(
     fill: bool = True,
     stabilise_head: bool = True,
     rigid: Sequence[str] | None = None,
-    max_interp_gap: int = DEFAULT_MAX_INTERP_GAP,
+    max_interp_gap: int | None = None,
 ) -> CleanResult:
     """The default pipeline: short gaps by interpolation, head stabilisation, then long gaps by PCA.
 

@@ -354,7 +354,7 @@ class FaceModel:
                 data["stddev"],
                 data["explained_variance_ratio"],
                 meta,
-                data["limits"] if "limits" in data else None,
+                data.get("limits"),
                 float(data["max_norm"]) if "max_norm" in data else None,
             )
 
