@@ -21,5 +21,5 @@ PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[test]"
-.venv/bin/ruff check puppet devices tests benchmarks
+.venv/bin/ruff check .
 exec .venv/bin/python -m pytest "$@"
