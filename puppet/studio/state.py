@@ -1,0 +1,132 @@
+"""What the studio window shows, as plain data: playback of the capture, slider overrides, the valid-space clamp.
+
+The window only turns events into calls on :class:`StudioState` and draws what it says, so playback and the
+sliders are tested without a display, and a frame's coefficients depend on the injected time steps alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..model import FaceModel
+
+
+@dataclass
+class Playback:
+    """Playback of a coefficient track (the capture's scores) at its own frame rate, driven by the caller's dt."""
+
+    scores: np.ndarray  # (N, k) float32
+    rate: float
+    frame: int = 0
+    playing: bool = False
+    loop: bool = True
+    _t: float = 0.0
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.scores.shape[0])
+
+    @property
+    def time(self) -> float:
+        return self.frame / self.rate
+
+    def tick(self, dt: float) -> None:
+        """Advance by ``dt`` seconds while playing (frame = floor of time times rate, wrapping when looping)."""
+        if not self.playing or self.n_frames == 0:
+            return
+        self._t += dt
+        f = int(np.floor(self._t * self.rate + 1e-9))
+        if f >= self.n_frames:
+            if self.loop:
+                self._t -= self.n_frames / self.rate
+                f %= self.n_frames
+            else:
+                f = self.n_frames - 1
+                self.playing = False
+        self.frame = f
+
+    def seek(self, frame: int) -> None:
+        """Go to a frame (clipped to the track), keeping the play state."""
+        self.frame = int(np.clip(frame, 0, max(self.n_frames - 1, 0)))
+        self._t = self.frame / self.rate
+
+    def step(self, n: int) -> None:
+        """Step ``n`` frames (negative goes back) and pause, as a frame-by-frame review does."""
+        self.playing = False
+        self.seek(self.frame + n)
+
+    def current(self) -> np.ndarray:
+        return self.scores[self.frame] if self.n_frames else np.zeros(self.scores.shape[1], np.float32)
+
+
+@dataclass
+class StudioState:
+    """The coefficients on screen: playback, overridden per component by the sliders, then clamped."""
+
+    model: FaceModel
+    playback: Playback
+    overrides: np.ndarray = field(init=False)  # (k,) NaN where the component follows playback
+    at_mean: bool = False
+    clamp: bool = True
+
+    def __post_init__(self) -> None:
+        self.overrides = np.full(self.model.k, np.nan, dtype=np.float32)
+
+    @property
+    def k(self) -> int:
+        return self.model.k
+
+    @property
+    def limits(self) -> np.ndarray:
+        return self.model.limits
+
+    def raw(self) -> np.ndarray:
+        """Coefficients before the clamp: zero at the mean, else playback with the sliders' overrides."""
+        if self.at_mean:
+            base = np.zeros(self.k, dtype=np.float32)
+        else:
+            base = np.asarray(self.playback.current(), dtype=np.float32).copy()
+        held = ~np.isnan(self.overrides)
+        base[held] = self.overrides[held]
+        return base
+
+    def coefficients(self) -> np.ndarray:
+        """The (k,) float32 coefficients to draw this frame, inside the valid space when ``clamp`` is on."""
+        c = self.raw()
+        return self.model.clamp(c).astype(np.float32) if self.clamp else c
+
+    def set_slider(self, i: int, value: float) -> None:
+        """Hold component ``i`` at ``value`` sigma (limited to the slider's range, the component's limit)."""
+        lim = float(self.limits[i])
+        self.overrides[i] = np.float32(np.clip(value, -lim, lim))
+
+    def release(self, i: int | None = None) -> None:
+        """Let component ``i`` (or every component) follow playback again."""
+        if i is None:
+            self.overrides[:] = np.nan
+        else:
+            self.overrides[i] = np.nan
+
+    def reset_to_mean(self) -> None:
+        """Show the mean face: every coefficient zero, playback paused, the overrides released."""
+        self.playback.playing = False
+        self.release()
+        self.at_mean = True
+
+    def toggle_play(self) -> None:
+        self.playback.playing = not self.playback.playing
+        if self.playback.playing:
+            self.at_mean = False
+
+    def step(self, n: int) -> None:
+        self.at_mean = False
+        self.playback.step(n)
+
+    def home(self) -> None:
+        self.at_mean = False
+        self.playback.seek(0)
+
+    def tick(self, dt: float) -> None:
+        self.playback.tick(dt)

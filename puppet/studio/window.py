@@ -1,0 +1,489 @@
+"""The studio window (pygame + moderngl): the captured face and the new face side by side, played and varied.
+
+Left, the captured subject's PCA face; right, the new face (the fox by default), both driven by the same
+coefficients. The capture plays back, a slider per component holds a coefficient, and in edit mode the new face's
+mean and components are dragged into shape. Time comes from an injected clock, so a scripted run is repeatable.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..edit import FaceEditor
+from ..model import FaceModel
+from .state import Playback, StudioState
+from .ui import KEYS, Layout
+
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+
+PANEL_BG = (0.13, 0.14, 0.16, 1.0)
+TRACK = (0.30, 0.32, 0.36, 1.0)
+HELD = (0.95, 0.62, 0.25, 1.0)
+FOLLOW = (0.45, 0.70, 0.95, 1.0)
+TEXT = (0.92, 0.93, 0.95, 1.0)
+DIM = (0.62, 0.65, 0.70, 1.0)
+SELECT = (0.98, 0.85, 0.35, 1.0)
+EDIT_SHOW_SIGMA = 2.0
+"""While a component is being edited, the new face shows it at this many sigma so its displacement can be seen."""
+PICK_RADIUS = 14.0
+"""How near (pixels) a press must be to a marker to grab it in edit mode."""
+DRAW_MODES = ("surface", "wire", "both")
+
+
+@dataclass
+class Drag:
+    """What the mouse is dragging: a slider, a face's camera, or a marker of the new face."""
+
+    kind: str  # "slider", "orbit", "marker"
+    index: int = -1
+    side: str = ""
+    last: tuple[float, float] = (0.0, 0.0)
+    mirror: bool = True
+
+
+class StudioWindow:
+    """The interactive studio. ``run()`` opens the loop; tests call ``frame(events, dt)`` themselves."""
+
+    def __init__(
+        self,
+        model: FaceModel,
+        new_face: FaceModel | None = None,
+        scores: np.ndarray | None = None,
+        rate: float = 15.0,
+        size: tuple[int, int] = (1280, 720),
+        levels: int = 3,
+        face_path: str | Path = "new_face.npz",
+        clock: Callable[[], float] = time.perf_counter,
+        vsync: bool = True,
+    ) -> None:
+        import moderngl
+        import pygame
+
+        from ..render.gl import Camera, FaceRenderer
+        from .overlay import Overlay
+
+        pygame.display.init()
+        pygame.font.init()
+        for attr, value in (
+            (pygame.GL_CONTEXT_MAJOR_VERSION, 3),
+            (pygame.GL_CONTEXT_MINOR_VERSION, 3),
+            (pygame.GL_CONTEXT_PROFILE_MASK, pygame.GL_CONTEXT_PROFILE_CORE),
+        ):
+            pygame.display.gl_set_attribute(attr, value)
+        flags = pygame.OPENGL | pygame.DOUBLEBUF | pygame.RESIZABLE
+        try:
+            pygame.display.set_mode(size, flags, vsync=1 if vsync else 0)
+        except pygame.error:
+            pygame.display.set_mode(size, flags)
+        pygame.display.set_caption("facepuppet studio")
+        self.pygame = pygame
+        self.ctx = moderngl.create_context(require=330)
+        self.size = pygame.display.get_window_size()
+        self.model = model
+        self.editor = FaceEditor(new_face if new_face is not None else model)
+        self.face_path = Path(face_path)
+        if scores is None:
+            scores = np.zeros((1, model.k), dtype=np.float32)
+        self.state = StudioState(model, Playback(np.asarray(scores, dtype=np.float32), rate))
+        self.left = FaceRenderer(self.ctx, model, levels=levels)
+        self.right = FaceRenderer(self.ctx, self.editor.to_model(), levels=levels)
+        self._revision = self.editor.revision
+        lo = np.minimum(*(r.mesh.bounds()[0] for r in (self.left, self.right)))
+        hi = np.maximum(*(r.mesh.bounds()[1] for r in (self.left, self.right)))
+        self._bounds = (lo, hi)
+        self.cameras = {"left": Camera(), "right": Camera()}
+        self.overlay = Overlay(self.ctx)
+        self.draw_mode = 0
+        self.show_markers = False
+        self.show_help = False
+        self.edit_mode = False
+        self.edit_component: int | None = None  # None edits the mean
+        self.drag: Drag | None = None
+        self.message = ""
+        self._message_until = 0.0
+        self.clock = clock
+        self.running = True
+        self.frames_drawn = 0
+        self._fps = 0.0
+        self._fps_t = clock()
+        self._fps_n = 0
+        self._last = clock()
+        self._frame_cameras()
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def layout(self) -> Layout:
+        return Layout(self.size[0], self.size[1], self.model.k)
+
+    def viewport(self, side: str) -> tuple[int, int, int, int]:
+        """GL viewport (x, y from the bottom, w, h) of a face view."""
+        r = self.layout.left_face if side == "left" else self.layout.right_face
+        return (int(r.x), int(self.size[1] - r.y - r.h), int(r.w), int(r.h))
+
+    def _frame_cameras(self) -> None:
+        lo, hi = self._bounds
+        for side, cam in self.cameras.items():
+            vp = self.viewport(side)
+            cam.frame(lo, hi, vp[2] / max(vp[3], 1))
+
+    def coefficients(self) -> np.ndarray:
+        """What both faces show this frame (the right one shows the edited component raised in edit mode)."""
+        return self.state.coefficients()
+
+    def right_coefficients(self) -> np.ndarray:
+        c = self.coefficients().copy()
+        if self.edit_mode and self.edit_component is not None:
+            c[self.edit_component] = EDIT_SHOW_SIGMA
+        return c
+
+    def marker_pixels(self, side: str = "right") -> np.ndarray:
+        """Window pixel positions (M, 2) of a face's markers as drawn now."""
+        if side == "right":
+            pts = self.editor.markers(self.right_coefficients())
+        else:
+            pts = self.model.markers(self.coefficients())
+        return self.cameras[side].project(pts, self.viewport(side), self.size[1])
+
+    def pick_marker(self, px: float, py: float) -> int | None:
+        """The new face's marker under the mouse (within PICK_RADIUS pixels), or None."""
+        pix = self.marker_pixels("right")
+        d = np.hypot(pix[:, 0] - px, pix[:, 1] - py)
+        i = int(np.argmin(d))
+        return i if d[i] <= PICK_RADIUS else None
+
+    def _screen_to_world(self, side: str, dx: float, dy: float, at: np.ndarray) -> np.ndarray:
+        """A mouse motion of (dx, dy) pixels as a world motion in the view plane through point ``at``."""
+        cam = self.cameras[side]
+        view = cam.view()
+        right, up = view[0, :3], view[1, :3]
+        depth = float(np.linalg.norm(at - cam.eye))
+        vp = self.viewport(side)
+        per_pixel = 2.0 * depth * np.tan(np.radians(cam.fov) / 2.0) / max(vp[3], 1)
+        return (dx * right - dy * up) * per_pixel
+
+    def say(self, text: str, seconds: float = 3.0) -> None:
+        """Show a message in the status line for a while."""
+        self.message = text
+        self._message_until = self.clock() + seconds
+
+    # ------------------------------------------------------------------ events
+    def handle(self, event) -> None:
+        """Apply one pygame event to the studio."""
+        pg = self.pygame
+        if event.type == pg.QUIT:
+            self.running = False
+        elif event.type == pg.VIDEORESIZE or event.type == getattr(pg, "WINDOWSIZECHANGED", -1):
+            self.size = pg.display.get_window_size()
+            self._frame_cameras()
+        elif event.type == pg.KEYDOWN:
+            self._key(event)
+        elif event.type == pg.MOUSEBUTTONDOWN:
+            self._press(event)
+        elif event.type == pg.MOUSEMOTION:
+            self._motion(event)
+        elif event.type == pg.MOUSEBUTTONUP:
+            self._release(event)
+        elif event.type == pg.MOUSEWHEEL:
+            side = self.layout.face_at(*pg.mouse.get_pos()) or "left"
+            for s in ("left", "right") if not pg.key.get_mods() & pg.KMOD_SHIFT else (side,):
+                self.cameras[s].zoom(0.9 ** float(event.y))
+
+    def _key(self, event) -> None:
+        pg = self.pygame
+        ctrl = event.mod & pg.KMOD_CTRL
+        shift = event.mod & pg.KMOD_SHIFT
+        k = event.key
+        st = self.state
+        if k in (pg.K_ESCAPE, pg.K_q) and not ctrl:
+            if self.show_help and k == pg.K_ESCAPE:
+                self.show_help = False
+            else:
+                self.running = False
+        elif k == pg.K_SPACE:
+            st.toggle_play()
+        elif k == pg.K_RIGHT:
+            st.step(10 if shift else 1)
+        elif k == pg.K_LEFT:
+            st.step(-10 if shift else -1)
+        elif k == pg.K_HOME:
+            st.home()
+        elif k in (pg.K_0, pg.K_KP0):
+            st.reset_to_mean()
+            self.say("mean face")
+        elif k == pg.K_BACKSPACE:
+            st.release()
+            self.say("sliders released")
+        elif k in (pg.K_h, pg.K_F1):
+            self.show_help = not self.show_help
+        elif k == pg.K_w:
+            self.draw_mode = (self.draw_mode + 1) % len(DRAW_MODES)
+        elif k == pg.K_m:
+            self.show_markers = not self.show_markers
+        elif k == pg.K_c and not ctrl:
+            st.clamp = not st.clamp
+            self.say(f"valid-space clamp {'on' if st.clamp else 'off'}")
+        elif k == pg.K_v:
+            for cam in self.cameras.values():
+                cam.reset()
+        elif k == pg.K_e:
+            self.edit_mode = not self.edit_mode
+            self.show_markers = self.show_markers or self.edit_mode
+            self.say("edit mode: drag the new face's markers" if self.edit_mode else "edit mode off")
+        elif k == pg.K_TAB:
+            order: list[int | None] = [None, *range(self.model.k)]
+            i = order.index(self.edit_component)
+            self.edit_component = order[(i + (-1 if shift else 1)) % len(order)]
+            what = "the mean" if self.edit_component is None else f"PC{self.edit_component + 1}"
+            self.say(f"editing {what}")
+        elif ctrl and k == pg.K_z:
+            self.say("undone" if self.editor.undo() else "nothing to undo")
+        elif ctrl and k == pg.K_y:
+            self.say("redone" if self.editor.redo() else "nothing to redo")
+        elif ctrl and k == pg.K_s:
+            self.editor.save(self.face_path)
+            self.say(f"new face saved to {self.face_path}")
+        elif ctrl and k == pg.K_o:
+            self.load_face(self.face_path)
+
+    def load_face(self, path: str | Path) -> None:
+        """Replace the new face by a face file (an edited face or any model with the same markers)."""
+        from ..model import ModelError
+
+        try:
+            editor = FaceEditor.load(path)
+        except (ModelError, OSError, ValueError) as exc:
+            self.say(f"cannot load {path}: {exc}")
+            return
+        if editor.k != self.model.k or editor.names != self.model.names:
+            self.say(f"{path}: its markers or components do not match the captured face")
+            return
+        self.editor = editor
+        self._revision = -1
+        self.say(f"new face loaded from {path}")
+
+    def _press(self, event) -> None:
+        pg = self.pygame
+        x, y = event.pos
+        lay = self.layout
+        slider = lay.slider_at(x, y)
+        if slider is not None:
+            if event.button == 1:
+                self.drag = Drag("slider", slider, last=(x, y))
+                self.state.set_slider(slider, lay.slider_value(slider, x, float(self.state.limits[slider])))
+            elif event.button == 3:
+                self.state.release(slider)
+            return
+        side = lay.face_at(x, y)
+        if side is None or event.button != 1:
+            return
+        if self.edit_mode and side == "right":
+            m = self.pick_marker(x, y)
+            if m is not None:
+                self.editor.begin_stroke()
+                mirror = not (pg.key.get_mods() & pg.KMOD_SHIFT)
+                self.drag = Drag("marker", m, side, (x, y), mirror)
+                return
+        self.drag = Drag("orbit", side=side, last=(x, y))
+
+    def _motion(self, event) -> None:
+        d = self.drag
+        if d is None:
+            return
+        x, y = event.pos
+        dx, dy = x - d.last[0], y - d.last[1]
+        d.last = (x, y)
+        if d.kind == "slider":
+            self.state.set_slider(d.index, self.layout.slider_value(d.index, x, float(self.state.limits[d.index])))
+        elif d.kind == "orbit":
+            for cam in {id(c): c for c in self.cameras.values()}.values():
+                cam.orbit(-dx * 0.4, dy * 0.4)
+        elif d.kind == "marker":
+            at = self.editor.markers(self.right_coefficients())[d.index]
+            delta = self._screen_to_world("right", dx, dy, at)
+            if self.edit_component is None:
+                self.editor.move_marker(d.index, delta, mirror=d.mirror)
+            else:
+                self.editor.move_component(self.edit_component, d.index, delta / EDIT_SHOW_SIGMA, mirror=d.mirror)
+
+    def _release(self, event) -> None:
+        if self.drag is not None and self.drag.kind == "marker":
+            self.editor.end_stroke()
+        self.drag = None
+
+    # ------------------------------------------------------------------ drawing
+    def draw(self) -> None:
+        """Draw one frame into the window's back buffer."""
+        import moderngl
+
+        ctx = self.ctx
+        w, h = self.size
+        ctx.screen.use()
+        ctx.viewport = (0, 0, w, h)
+        ctx.clear(*PANEL_BG[:3], 1.0, depth=1.0)
+        if self.editor.revision != self._revision:
+            self.right.update_face(self.editor.to_model())
+            self._revision = self.editor.revision
+        mode = DRAW_MODES[self.draw_mode]
+        draw_as = "wire" if mode == "wire" else "surface"
+        markers = self.show_markers or mode == "both"
+        for side, renderer, coeffs in (
+            ("left", self.left, self.coefficients()),
+            ("right", self.right, self.right_coefficients()),
+        ):
+            vp = self.viewport(side)
+            bg = (0.22, 0.24, 0.28) if side == "left" else (0.24, 0.23, 0.27)
+            ctx.clear(*bg, 1.0, depth=1.0, viewport=vp)
+            renderer.draw(coeffs, vp, self.cameras[side], draw_as, markers)
+        ctx.disable(moderngl.DEPTH_TEST)
+        self._draw_panel()
+        self._draw_status()
+        if self.edit_mode:
+            self._draw_edit_hints()
+        if self.show_help:
+            self._draw_help()
+        self.overlay.flush(w, h)
+
+    def _draw_panel(self) -> None:
+        ov, lay, st = self.overlay, self.layout, self.state
+        p = lay.panel
+        ov.rect(p.x, p.y, p.w, p.h, PANEL_BG)
+        ov.text("components (sigma)", 12, 8, DIM)
+        raw, shown = st.raw(), st.coefficients()
+        for i in range(min(st.k, lay.rows_visible())):
+            row, track = lay.row(i), lay.track(i)
+            lim = float(st.limits[i])
+            held = not np.isnan(st.overrides[i])
+            label = f"PC{i + 1}"
+            if self.edit_mode and self.edit_component == i:
+                ov.rect(row.x + 2, row.y, row.w - 4, row.h - 2, (0.30, 0.27, 0.15, 1.0))
+            ov.text(label, track.x, row.y + 2, SELECT if self.edit_component == i and self.edit_mode else TEXT)
+            value = f"{shown[i]:+.2f}" + ("  held" if held else "")
+            vw, _ = ov.text_size(value, small=True)
+            ov.text(value, track.x + track.w - vw, row.y + 4, HELD if held else DIM, small=True)
+            ov.rect(track.x, track.y + 3, track.w, 4, TRACK)
+            zx = lay.value_x(i, 0.0, lim)
+            ov.rect(zx - 0.5, track.y, 1, 10, DIM)
+            for v in (-lim, lim):
+                x = lay.value_x(i, v, lim)
+                ov.rect(x - 1, track.y - 1, 2, 12, (0.8, 0.35, 0.35, 1.0))
+            x_raw = lay.value_x(i, float(raw[i]), lim)
+            x_shown = lay.value_x(i, float(shown[i]), lim)
+            if abs(x_raw - x_shown) > 1.0:
+                ov.rect(x_raw - 1, track.y, 2, 10, (0.8, 0.35, 0.35, 0.9))  # where it was asked to go
+            ov.rect(x_shown - 4, track.y - 1, 8, 12, HELD if held else FOLLOW)
+        n = min(st.k, lay.rows_visible())
+        y = lay.row(n).y + 6
+        ov.text(
+            f"limits +-{float(st.limits.max()):g} sigma, norm <= {self.model.max_norm:.2f}", 12, y, DIM, small=True
+        )
+        ov.text("left: captured face   right: new face", 12, y + 16, DIM, small=True)
+
+    def _draw_status(self) -> None:
+        ov, st = self.overlay, self.state
+        s = self.layout.status
+        ov.rect(s.x, s.y, s.w, s.h, (0.09, 0.10, 0.11, 1.0))
+        pb = st.playback
+        play = "mean" if st.at_mean else ("playing" if pb.playing else "paused")
+        parts = [
+            f"{self._fps:5.1f} fps",
+            f"frame {pb.frame + 1}/{pb.n_frames}  {pb.time:6.2f} s",
+            play,
+            DRAW_MODES[self.draw_mode],
+        ]
+        if self.edit_mode:
+            what = "mean" if self.edit_component is None else f"PC{self.edit_component + 1}"
+            parts.append(f"EDIT {what}")
+        if not st.clamp:
+            parts.append("clamp off")
+        if self.message and self.clock() < self._message_until:
+            parts.append(self.message)
+        ov.text("   |   ".join(parts), 10, s.y + 6, TEXT)
+        hint = "H: keys"
+        hw, _ = ov.text_size(hint)
+        ov.text(hint, s.w - hw - 10, s.y + 6, DIM)
+
+    def _draw_edit_hints(self) -> None:
+        pix = self.marker_pixels("right")
+        for x, y in pix:
+            self.overlay.frame(x - 5, y - 5, 10, 10, SELECT, 1.5)
+        r = self.layout.right_face
+        what = (
+            "the mean"
+            if self.edit_component is None
+            else f"PC{self.edit_component + 1} at +{EDIT_SHOW_SIGMA:g} sigma"
+        )
+        self.overlay.text(
+            f"editing {what}: drag a marker (Shift: no mirror), Tab: next", r.x + 10, r.y + 8, SELECT
+        )
+
+    def _draw_help(self) -> None:
+        ov = self.overlay
+        w, h = self.size
+        bw, bh = 560, 34 + 22 * len(KEYS)
+        x0, y0 = (w - bw) / 2, max(10, (h - bh) / 2)
+        ov.rect(x0, y0, bw, bh, (0.05, 0.05, 0.06, 0.92))
+        ov.frame(x0, y0, bw, bh, DIM)
+        ov.text("keys", x0 + 14, y0 + 8, SELECT)
+        for i, (key, what) in enumerate(KEYS):
+            ov.text(key, x0 + 14, y0 + 32 + 22 * i, TEXT)
+            ov.text(what, x0 + 190, y0 + 32 + 22 * i, DIM)
+
+    # ------------------------------------------------------------------ loop
+    def frame(self, events: Iterable = (), dt: float | None = None) -> None:
+        """One frame: apply events, advance playback by ``dt`` (from the clock when None), draw and flip."""
+        for event in events:
+            self.handle(event)
+        now = self.clock()
+        if dt is None:
+            dt = now - self._last
+        self._last = now
+        self.state.tick(dt)
+        self.draw()
+        self.pygame.display.flip()
+        self.frames_drawn += 1
+        self._fps_n += 1
+        if now - self._fps_t >= 0.5:
+            self._fps = self._fps_n / (now - self._fps_t)
+            self._fps_t, self._fps_n = now, 0
+
+    def run(self, seconds: float | None = None, max_frames: int | None = None) -> int:
+        """The interactive loop, until the window closes (or ``seconds`` / ``max_frames`` run out)."""
+        start = self.clock()
+        self._last = start
+        while self.running:
+            self.frame(self.pygame.event.get())
+            if seconds is not None and self.clock() - start >= seconds:
+                break
+            if max_frames is not None and self.frames_drawn >= max_frames:
+                break
+        return self.frames_drawn
+
+    def snapshot(self, events: Iterable = (), dt: float = 0.0) -> np.ndarray:
+        """Like :meth:`frame`, but return what was drawn (read before the buffers swap)."""
+        for event in events:
+            self.handle(event)
+        self.state.tick(dt)
+        self.draw()
+        image = self.read_screen()
+        self.pygame.display.flip()
+        self.frames_drawn += 1
+        return image
+
+    def read_screen(self) -> np.ndarray:
+        """The window's back buffer as an (H, W, 3) uint8 image, top row first (for tests and screenshots)."""
+        w, h = self.size
+        data = self.ctx.screen.read(viewport=(0, 0, w, h), components=3)
+        return np.frombuffer(data, dtype=np.uint8).reshape(h, w, 3)[::-1].copy()
+
+    def close(self) -> None:
+        """Free the GL objects and close the window."""
+        self.overlay.release()
+        self.left.release()
+        self.right.release()
+        self.pygame.display.quit()
