@@ -155,6 +155,116 @@ def cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 1280x720, got {text!r}") from None
+    if w < 16 or h < 16:
+        raise argparse.ArgumentTypeError(f"size {text!r} is too small")
+    return w, h
+
+
+def _session(args: argparse.Namespace):
+    from .session import load_session
+
+    try:
+        return load_session(args.capture, args.model, args.face, args.format)
+    except ValueError as exc:
+        if isinstance(exc, CaptureError | ModelError):
+            raise
+        raise CLIError(str(exc)) from None
+
+
+def _render_error(exc: Exception) -> CLIError:
+    return CLIError(f"cannot render: {exc}")
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    """Render a PNG of one frame or coefficient vector, or an MP4 of the whole capture, with no window."""
+    from .render.offscreen import OffscreenStudio, RenderError
+    from .session import playback_frames
+
+    out = Path(args.output)
+    ses = _session(args)
+    model = ses.model
+    right = None if args.single else ses.new_face
+    try:
+        with OffscreenStudio(args.size, left=model, right=right, levels=args.levels) as studio:
+            if out.suffix.lower() == ".mp4":
+                frames = playback_frames(ses.scores, ses.rate, args.fps, args.seconds)
+                frames = model.clamp(frames)
+                studio.render_video(out, frames, fps=args.fps, mode=args.mode, markers=args.markers)
+                _console().print(
+                    f"{out}: {len(frames)} frames at {args.fps:g} fps ({len(frames) / args.fps:.2f} s)"
+                )
+            else:
+                if args.coeffs:
+                    try:
+                        c = np.array([float(v) for v in args.coeffs.split(",")], dtype=np.float32)
+                    except ValueError:
+                        raise CLIError(f"--coeffs must be comma-separated numbers, got {args.coeffs!r}") from None
+                    full = np.zeros(model.k, dtype=np.float32)
+                    full[: min(len(c), model.k)] = c[: model.k]
+                    c = full
+                else:
+                    if not 0 <= args.frame < len(ses.scores):
+                        raise CLIError(f"--frame {args.frame} is outside the capture (0..{len(ses.scores) - 1})")
+                    c = ses.scores[args.frame]
+                c = model.clamp(c)
+                studio.save_png(out, c, mode=args.mode, markers=args.markers)
+                _console().print(f"{out}: coefficients {', '.join(f'{v:+.2f}' for v in c)}")
+    except RenderError as exc:
+        raise _render_error(exc) from None
+    return 0
+
+
+def cmd_perform(args: argparse.Namespace) -> int:
+    """Open the studio window (or, with --headless, render the capture's playback to a video)."""
+    if args.headless:
+        if not args.output:
+            raise CLIError("--headless renders to a file: give -o FILE.mp4")
+        args.single = False
+        args.frame = 0
+        args.coeffs = None
+        if args.seconds is None:
+            args.seconds = 10.0
+        return cmd_render(args)
+    import os
+
+    from .studio.window import StudioWindow
+
+    ses = _session(args)
+    if (
+        not os.environ.get("DISPLAY")
+        and not os.environ.get("WAYLAND_DISPLAY")
+        and sys.platform.startswith("linux")
+    ):
+        raise CLIError("no display: run with --headless --seconds S -o FILE.mp4, or start an X server (Xvfb)")
+    try:
+        win = StudioWindow(
+            ses.model, ses.new_face, ses.scores, ses.rate, size=args.size, levels=args.levels,
+            face_path=args.face or "new_face.npz",
+        )  # fmt: skip
+    except Exception as exc:  # pygame.error and GL context errors carry no common base
+        raise CLIError(f"cannot open the studio window: {exc}") from None
+    try:
+        win.state.toggle_play()
+        win.run(seconds=args.seconds)
+    finally:
+        win.close()
+    return 0
+
+
+def _add_session_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--capture", metavar="FILE", help="capture to play (default: the embedded synthetic capture)")
+    p.add_argument("--model", metavar="MODEL.npz", help="face model (default: fitted from the capture)")
+    p.add_argument("--face", metavar="FACE.npz", help="the new face on the right (default: the shipped fox)")
+    p.add_argument("--format", help="capture format when the extension does not say")
+    p.add_argument("--size", type=_size, default=(1280, 720), help="pixels, WIDTHxHEIGHT (default 1280x720)")
+    p.add_argument("--levels", type=int, default=3, help="surface subdivision level (default 3)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser for every subcommand."""
     p = argparse.ArgumentParser(prog="facepuppet", description="Real-time facial puppetry on a PCA face model.")
@@ -181,6 +291,28 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--from", dest="from_format", help="input format when the extension does not say")
     c.add_argument("--to", dest="to_format", help="output format when the extension does not say")
     c.set_defaults(func=cmd_convert)
+
+    r = sub.add_parser("render", help="render a PNG of one frame, or an MP4 of the capture, with no window")
+    r.add_argument("-o", "--output", required=True, metavar="OUT.png|OUT.mp4")
+    _add_session_args(r)
+    r.add_argument("--frame", type=int, default=0, help="capture frame for a PNG (default 0)")
+    r.add_argument("--coeffs", help="coefficients in sigma for a PNG, comma-separated (pc1,pc2,...)")
+    r.add_argument("--seconds", type=float, help="length of an MP4 (default: the whole capture)")
+    r.add_argument("--fps", type=float, default=30.0, help="frame rate of an MP4 (default 30)")
+    r.add_argument("--mode", choices=("surface", "wire"), default="surface")
+    r.add_argument("--markers", action="store_true", help="overlay the markers and wireframe on the surface")
+    r.add_argument("--single", action="store_true", help="only the captured face, not the new face beside it")
+    r.set_defaults(func=cmd_render)
+
+    f = sub.add_parser("perform", help="the studio window: play the capture, vary the components, edit a face")
+    _add_session_args(f)
+    f.add_argument("--headless", action="store_true", help="no window: render the playback to -o FILE.mp4")
+    f.add_argument("-o", "--output", metavar="FILE.mp4", help="with --headless, the video to write")
+    f.add_argument("--seconds", type=float, help="stop after this long (headless default: 10)")
+    f.add_argument("--fps", type=float, default=30.0, help="with --headless, the video's frame rate")
+    f.add_argument("--mode", choices=("surface", "wire"), default="surface", help=argparse.SUPPRESS)
+    f.add_argument("--markers", action="store_true", help=argparse.SUPPRESS)
+    f.set_defaults(func=cmd_perform)
 
     s = sub.add_parser("synth", help="write a synthetic capture from the face rig")
     s.add_argument("-o", "--output", required=True, help="output capture file (.trc, .c3d, .csv, .txt)")

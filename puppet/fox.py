@@ -176,6 +176,7 @@ def make_fox(model: FaceModel, layout: FaceLayout | None = None) -> FaceModel:
 
     fox = editor.to_model()
     fox.metadata["name"] = "fox"
+    fox.metadata["skin"] = [0.80, 0.45, 0.22]  # russet fur, drawn by the renderer in place of skin
     fox.metadata["description"] = (
         "A fox new face hand-edited from the captured model: long tapering muzzle, flat wide-set face, high "
         "slanted brows and eyes, swept-back cheeks; its jaw opens about its own hinge from the same coefficients."

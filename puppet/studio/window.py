@@ -66,8 +66,10 @@ class StudioWindow:
         import pygame
 
         from ..render.gl import Camera, FaceRenderer
+        from ..render.offscreen import release_egl_thread
         from .overlay import Overlay
 
+        release_egl_thread()
         pygame.display.init()
         pygame.font.init()
         for attr, value in (
@@ -97,7 +99,8 @@ class StudioWindow:
         lo = np.minimum(*(r.mesh.bounds()[0] for r in (self.left, self.right)))
         hi = np.maximum(*(r.mesh.bounds()[1] for r in (self.left, self.right)))
         self._bounds = (lo, hi)
-        self.cameras = {"left": Camera(), "right": Camera()}
+        # a three-quarter view, so that depth (the fox's muzzle, protruding lips) reads at first sight
+        self.cameras = {"left": Camera(yaw=22.0, pitch=6.0), "right": Camera(yaw=22.0, pitch=6.0)}
         self.overlay = Overlay(self.ctx)
         self.draw_mode = 0
         self.show_markers = False
@@ -130,7 +133,7 @@ class StudioWindow:
         lo, hi = self._bounds
         for side, cam in self.cameras.items():
             vp = self.viewport(side)
-            cam.frame(lo, hi, vp[2] / max(vp[3], 1))
+            cam.frame(lo, hi, vp[2] / max(vp[3], 1), margin=1.3)
 
     def coefficients(self) -> np.ndarray:
         """What both faces show this frame (the right one shows the edited component raised in edit mode)."""
@@ -323,19 +326,23 @@ class StudioWindow:
 
         ctx = self.ctx
         w, h = self.size
-        ctx.screen.use()
-        ctx.viewport = (0, 0, w, h)
-        ctx.clear(*PANEL_BG[:3], 1.0, depth=1.0)
         if self.editor.revision != self._revision:
             self.right.update_face(self.editor.to_model())
             self._revision = self.editor.revision
         mode = DRAW_MODES[self.draw_mode]
         draw_as = "wire" if mode == "wire" else "surface"
         markers = self.show_markers or mode == "both"
-        for side, renderer, coeffs in (
+        faces = (
             ("left", self.left, self.coefficients()),
             ("right", self.right, self.right_coefficients()),
-        ):
+        )
+        for _, renderer, coeffs in faces:
+            # the blend passes first: run mid-frame, they make a software rasteriser flush a half-drawn frame
+            renderer.prepare(coeffs, draw_as, markers)
+        ctx.screen.use()
+        ctx.viewport = (0, 0, w, h)
+        ctx.clear(*PANEL_BG[:3], 1.0, depth=1.0)
+        for side, renderer, coeffs in faces:
             vp = self.viewport(side)
             bg = (0.22, 0.24, 0.28) if side == "left" else (0.24, 0.23, 0.27)
             ctx.clear(*bg, 1.0, depth=1.0, viewport=vp)

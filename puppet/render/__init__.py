@@ -1,0 +1,43 @@
+"""The renderer: the face model drawn by OpenGL 3.3 (moderngl), live in a window or offscreen to PNG and MP4.
+
+``mesh`` (numpy and scipy only) turns a model into a subdivided surface and the bases the GPU blends; ``gl``
+draws them (:class:`FaceRenderer`, :class:`Camera`, :class:`Studio`); ``offscreen`` renders without a window
+(:class:`OffscreenStudio`). The GL names are imported on first use, so ``puppet.render.mesh`` needs no OpenGL.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .mesh import FaceMesh, levels_for_vertices, subdivision_matrix, vertex_normals
+
+__all__ = [
+    "Camera",
+    "FaceMesh",
+    "FaceRenderer",
+    "OffscreenStudio",
+    "RenderError",
+    "Studio",
+    "create_context",
+    "levels_for_vertices",
+    "subdivision_matrix",
+    "vertex_normals",
+]
+
+_LAZY = {
+    "Camera": "gl",
+    "FaceRenderer": "gl",
+    "Studio": "gl",
+    "OffscreenStudio": "offscreen",
+    "RenderError": "offscreen",
+    "create_context": "offscreen",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """Import the GL parts only when they are asked for."""
+    if name in _LAZY:
+        from importlib import import_module
+
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

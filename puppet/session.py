@@ -1,0 +1,95 @@
+"""What the studio and the render command open: the captured face, the new face and the capture to play.
+
+One place decides the defaults (the embedded capture, its model, the fox as the new face) so that
+``facepuppet perform`` and ``facepuppet render`` show the same thing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .model import FaceModel
+
+
+@dataclass
+class Session:
+    """A model, a new face with the same markers and components, and the capture's coefficients to play."""
+
+    model: FaceModel
+    new_face: FaceModel
+    scores: np.ndarray  # (N, k) float32, in sigma
+    rate: float
+    source: str
+
+
+def _matches(a: FaceModel, b: FaceModel) -> bool:
+    return a.k == b.k and a.names == b.names
+
+
+def load_session(
+    capture: str | Path | None = None,
+    model: str | Path | None = None,
+    face: str | Path | None = None,
+    capture_format: str | None = None,
+) -> Session:
+    """Open a capture (default: the embedded one) and its model (fitted here unless ``model`` names a file);
+    the new face is ``face`` if given, else the shipped fox when it fits the model, else a copy of the model."""
+    from .analyze import build_model, scores
+    from .clean import clean
+    from .data import data_path, default_capture_path
+    from .formats import read_capture
+
+    cap_path = Path(capture) if capture else (None if model else default_capture_path())
+    rate = 15.0
+    if model:
+        fm = FaceModel.load(model)
+        rate = float(fm.metadata.get("rate") or rate)
+        if cap_path is not None:
+            cap = read_capture(cap_path, capture_format)
+            cleaned = clean(cap).capture
+            sc = scores(fm, cleaned)
+            rate = cap.rate
+        else:
+            sc = np.zeros((1, fm.k))
+    else:
+        cap = read_capture(cap_path, capture_format)
+        fm, result = build_model(cap)
+        sc = scores(fm, result.capture)
+        rate = cap.rate
+    if face:
+        new = FaceModel.load(face)
+        if not _matches(new, fm):
+            raise ValueError(
+                f"{face}: the new face has {new.k} components over {len(new.names)} markers, but the captured "
+                f"face has {fm.k} over {len(fm.names)}; make it from this model (facepuppet perform, E to edit)"
+            )
+    else:
+        new = None
+        fox = data_path("fox_face.npz")
+        if fox.is_file():
+            candidate = FaceModel.load(fox)
+            if _matches(candidate, fm):
+                new = candidate
+        if new is None:
+            new = FaceModel(fm.mean, fm.components, fm.stddev, fm.explained_variance_ratio, dict(fm.metadata))
+    source = str(cap_path.name if cap_path else Path(model).name)
+    return Session(fm, new, np.asarray(sc, dtype=np.float32), rate, source)
+
+
+def playback_frames(scores: np.ndarray, rate: float, fps: float, seconds: float | None = None) -> np.ndarray:
+    """The coefficients a window at ``fps`` shows while playing ``scores`` (at ``rate``) for ``seconds``
+    (default: the whole capture once), frame by frame as :class:`puppet.studio.state.Playback` steps."""
+    from .studio.state import Playback
+
+    n_src = len(scores)
+    total = seconds if seconds is not None else n_src / rate
+    n = max(1, int(round(total * fps)))
+    pb = Playback(np.asarray(scores, dtype=np.float32), rate, playing=True)
+    out = np.empty((n, scores.shape[1]), dtype=np.float32)
+    for i in range(n):
+        out[i] = pb.current()
+        pb.tick(1.0 / fps)
+    return out
