@@ -187,6 +187,8 @@ def cmd_render(args: argparse.Namespace) -> int:
 
     out = Path(args.output)
     ses = _session(args)
+    if args.window:
+        return _render_window(args, ses, out)
     model = ses.model
     right = None if args.single else ses.new_face
     try:
@@ -200,13 +202,7 @@ def cmd_render(args: argparse.Namespace) -> int:
                 )
             else:
                 if args.coeffs:
-                    try:
-                        c = np.array([float(v) for v in args.coeffs.split(",")], dtype=np.float32)
-                    except ValueError:
-                        raise CLIError(f"--coeffs must be comma-separated numbers, got {args.coeffs!r}") from None
-                    full = np.zeros(model.k, dtype=np.float32)
-                    full[: min(len(c), model.k)] = c[: model.k]
-                    c = full
+                    c = _coeff_arg(args.coeffs, model.k)
                 else:
                     if not 0 <= args.frame < len(ses.scores):
                         raise CLIError(f"--frame {args.frame} is outside the capture (0..{len(ses.scores) - 1})")
@@ -219,12 +215,69 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _coeff_arg(text: str, k: int) -> np.ndarray:
+    try:
+        c = np.array([float(v) for v in text.split(",")], dtype=np.float32)
+    except ValueError:
+        raise CLIError(f"--coeffs must be comma-separated numbers, got {text!r}") from None
+    full = np.zeros(k, dtype=np.float32)
+    full[: min(len(c), k)] = c[:k]
+    return full
+
+
+def _render_window(args: argparse.Namespace, ses, out: Path) -> int:
+    """The whole studio window (panel, both faces, status line) drawn offscreen to a PNG or an MP4."""
+    from PIL import Image
+
+    from .render.offscreen import RenderError
+    from .studio.window import StudioWindow
+
+    try:
+        win = StudioWindow(
+            ses.model, ses.new_face, ses.scores, ses.rate, size=args.size, levels=args.levels, offscreen=True,
+            clock=lambda: 0.0,
+        )  # fmt: skip
+    except RenderError as exc:
+        raise _render_error(exc) from None
+    try:
+        win.state.playback.seek(args.frame)
+        if args.coeffs:
+            for i, v in enumerate(_coeff_arg(args.coeffs, ses.model.k)):
+                if v:
+                    win.state.set_slider(i, float(v))
+        win.show_markers = args.markers
+        if args.mode == "wire":
+            win.draw_mode = 1
+        if out.suffix.lower() == ".mp4":
+            import imageio_ffmpeg
+
+            n = int(round((args.seconds or ses.scores.shape[0] / ses.rate) * args.fps))
+            w, h = win.size
+            writer = imageio_ffmpeg.write_frames(
+                str(out), (w, h), fps=args.fps, codec="libx264", pix_fmt_out="yuv420p", quality=8,
+                macro_block_size=2, ffmpeg_log_level="error",
+            )  # fmt: skip
+            writer.send(None)
+            win.state.toggle_play()
+            for _ in range(n):
+                writer.send(np.ascontiguousarray(win.snapshot(dt=1.0 / args.fps)))
+            writer.close()
+            _console().print(f"{out}: the studio window, {n} frames at {args.fps:g} fps")
+        else:
+            Image.fromarray(win.snapshot()).save(out, format="PNG")
+            _console().print(f"{out}: the studio window at frame {win.state.playback.frame}")
+    finally:
+        win.close()
+    return 0
+
+
 def cmd_perform(args: argparse.Namespace) -> int:
     """Open the studio window (or, with --headless, render the capture's playback to a video)."""
     if args.headless:
         if not args.output:
             raise CLIError("--headless renders to a file: give -o FILE.mp4")
         args.single = False
+        args.window = False
         args.frame = 0
         args.coeffs = None
         if args.seconds is None:
@@ -302,6 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--mode", choices=("surface", "wire"), default="surface")
     r.add_argument("--markers", action="store_true", help="overlay the markers and wireframe on the surface")
     r.add_argument("--single", action="store_true", help="only the captured face, not the new face beside it")
+    r.add_argument("--window", action="store_true", help="the whole studio window: panel, both faces, status")
     r.set_defaults(func=cmd_render)
 
     f = sub.add_parser("perform", help="the studio window: play the capture, vary the components, edit a face")

@@ -88,20 +88,41 @@ def _solve_svd(Xc: np.ndarray, k: int | None) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _solve_randomized(
-    Xc: np.ndarray, k: int, oversample: int = 10, power_iters: int = 4, seed: int = 0
+    Xc: np.ndarray, k: int, oversample: int = 10, power_iters: int = 10, seed: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Halko, Martinsson and Tropp's randomized range finder with QR-stabilised power iterations."""
+    """Halko, Martinsson and Tropp's randomized range finder with power iterations, run until converged.
+
+    Each iteration is two passes over ``Xc`` and one QR of the (n, l) block, and ends with a free check: the
+    residual of the k Ritz triplets over the gap bounds the largest principal angle to the exact top-k
+    subspace, and the loop stops once that bound is under 1e-4 rad, or after ``power_iters`` iterations.
+    """
+    import scipy.linalg
+
     n, d = Xc.shape
     rng = np.random.default_rng(seed)
     ell = min(k + oversample, n, d)
-    q = Xc @ rng.standard_normal((d, ell))
-    q, _ = np.linalg.qr(q)
-    for _ in range(power_iters):
-        z, _ = np.linalg.qr(Xc.T @ q)
-        q, _ = np.linalg.qr(Xc @ z)
-    b = q.T @ Xc
-    _, s, vt = np.linalg.svd(b, full_matrices=False)
-    return s[:k] ** 2 / (n - 1), vt[:k]
+    # blocks are kept as (l, .) rows so that every product is a row-major block times Xc or Xc.T (BLAS runs
+    # ``q.T @ Xc`` twice as fast as ``Xc.T @ q`` on a C-ordered Xc)
+    q, _ = np.linalg.qr((rng.standard_normal((ell, d)) @ Xc.T).T)
+    for it in range(power_iters + 1):
+        b = q.T @ Xc  # (l, d): Xc projected on span(q); its SVD is the Rayleigh-Ritz step
+        w, u = np.linalg.eigh(b @ b.T)
+        w, u = np.clip(w[::-1], 0.0, None), u[:, ::-1]
+        s = np.sqrt(w)
+        if it == power_iters or s[k - 1] <= 1e-12 * s[0]:
+            break
+        y = (b @ Xc.T).T  # (n, l) = Xc Xc^T q: the next range, and Xc v_i = y u_i / s_i for the check
+        uk = u[:, :k]
+        resid = np.linalg.norm((y @ uk) / s[:k] - q @ (uk * s[:k]))
+        if resid < 1e-4 * (s[k - 1] - (s[k] if k < ell else 0.0)):
+            break
+        q, _ = np.linalg.qr(y)
+    if s[k - 1] <= 1e-4 * s[0]:  # the Gram route below loses ~eps * (s_0 / s_k)^2; take the SVD instead
+        _, s, vt = np.linalg.svd(b, full_matrices=False)
+        return s[:k] ** 2 / (n - 1), vt[:k]
+    vt = (u[:, :k].T @ b) / s[:k, None]
+    vt = scipy.linalg.solve_triangular(np.linalg.cholesky(vt @ vt.T), vt, lower=True)  # rows orthonormal to eps
+    return w[:k] / (n - 1), vt
 
 
 def pick_solver(n: int, d: int, k: int | None) -> str:

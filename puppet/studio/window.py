@@ -61,6 +61,7 @@ class StudioWindow:
         face_path: str | Path = "new_face.npz",
         clock: Callable[[], float] = time.perf_counter,
         vsync: bool = True,
+        offscreen: bool = False,
     ) -> None:
         import moderngl
         import pygame
@@ -69,24 +70,38 @@ class StudioWindow:
         from ..render.offscreen import release_egl_thread
         from .overlay import Overlay
 
-        release_egl_thread()
-        pygame.display.init()
         pygame.font.init()
-        for attr, value in (
-            (pygame.GL_CONTEXT_MAJOR_VERSION, 3),
-            (pygame.GL_CONTEXT_MINOR_VERSION, 3),
-            (pygame.GL_CONTEXT_PROFILE_MASK, pygame.GL_CONTEXT_PROFILE_CORE),
-        ):
-            pygame.display.gl_set_attribute(attr, value)
-        flags = pygame.OPENGL | pygame.DOUBLEBUF | pygame.RESIZABLE
-        try:
-            pygame.display.set_mode(size, flags, vsync=1 if vsync else 0)
-        except pygame.error:
-            pygame.display.set_mode(size, flags)
-        pygame.display.set_caption("facepuppet studio")
         self.pygame = pygame
-        self.ctx = moderngl.create_context(require=330)
-        self.size = pygame.display.get_window_size()
+        self.offscreen = offscreen
+        if offscreen:
+            # the same window drawn into a framebuffer of a headless (EGL) context: pictures and videos of the
+            # studio on a machine with no display
+            from ..render.offscreen import create_context
+
+            self.ctx = create_context()
+            self.size = (int(size[0]), int(size[1]))
+            self.target = self.ctx.framebuffer(
+                color_attachments=[self.ctx.renderbuffer(self.size, 4)],
+                depth_attachment=self.ctx.depth_renderbuffer(self.size),
+            )
+        else:
+            release_egl_thread()
+            pygame.display.init()
+            for attr, value in (
+                (pygame.GL_CONTEXT_MAJOR_VERSION, 3),
+                (pygame.GL_CONTEXT_MINOR_VERSION, 3),
+                (pygame.GL_CONTEXT_PROFILE_MASK, pygame.GL_CONTEXT_PROFILE_CORE),
+            ):
+                pygame.display.gl_set_attribute(attr, value)
+            flags = pygame.OPENGL | pygame.DOUBLEBUF | pygame.RESIZABLE
+            try:
+                pygame.display.set_mode(size, flags, vsync=1 if vsync else 0)
+            except pygame.error:
+                pygame.display.set_mode(size, flags)
+            pygame.display.set_caption("facepuppet studio")
+            self.ctx = moderngl.create_context(require=330)
+            self.size = pygame.display.get_window_size()
+            self.target = self.ctx.screen
         self.model = model
         self.editor = FaceEditor(new_face if new_face is not None else model)
         self.face_path = Path(face_path)
@@ -339,7 +354,7 @@ class StudioWindow:
         for _, renderer, coeffs in faces:
             # the blend passes first: run mid-frame, they make a software rasteriser flush a half-drawn frame
             renderer.prepare(coeffs, draw_as, markers)
-        ctx.screen.use()
+        self.target.use()
         ctx.viewport = (0, 0, w, h)
         ctx.clear(*PANEL_BG[:3], 1.0, depth=1.0)
         for side, renderer, coeffs in faces:
@@ -398,7 +413,7 @@ class StudioWindow:
         pb = st.playback
         play = "mean" if st.at_mean else ("playing" if pb.playing else "paused")
         parts = [
-            f"{self._fps:5.1f} fps",
+            f"{self._fps:5.1f} fps" if self._fps else "-- fps",
             f"frame {pb.frame + 1}/{pb.n_frames}  {pb.time:6.2f} s",
             play,
             DRAW_MODES[self.draw_mode],
@@ -452,7 +467,7 @@ class StudioWindow:
         self._last = now
         self.state.tick(dt)
         self.draw()
-        self.pygame.display.flip()
+        self._flip()
         self.frames_drawn += 1
         self._fps_n += 1
         if now - self._fps_t >= 0.5:
@@ -478,14 +493,18 @@ class StudioWindow:
         self.state.tick(dt)
         self.draw()
         image = self.read_screen()
-        self.pygame.display.flip()
+        self._flip()
         self.frames_drawn += 1
         return image
+
+    def _flip(self) -> None:
+        if not self.offscreen:
+            self.pygame.display.flip()
 
     def read_screen(self) -> np.ndarray:
         """The window's back buffer as an (H, W, 3) uint8 image, top row first (for tests and screenshots)."""
         w, h = self.size
-        data = self.ctx.screen.read(viewport=(0, 0, w, h), components=3)
+        data = self.target.read(viewport=(0, 0, w, h), components=3)
         return np.frombuffer(data, dtype=np.uint8).reshape(h, w, 3)[::-1].copy()
 
     def close(self) -> None:
@@ -493,4 +512,8 @@ class StudioWindow:
         self.overlay.release()
         self.left.release()
         self.right.release()
-        self.pygame.display.quit()
+        if self.offscreen:
+            self.target.release()
+            self.ctx.release()
+        else:
+            self.pygame.display.quit()
