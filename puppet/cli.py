@@ -294,18 +294,132 @@ def cmd_perform(args: argparse.Namespace) -> int:
         and sys.platform.startswith("linux")
     ):
         raise CLIError("no display: run with --headless --seconds S -o FILE.mp4, or start an X server (Xvfb)")
+    rig = _rig(args, ses.model)
     try:
         win = StudioWindow(
             ses.model, ses.new_face, ses.scores, ses.rate, size=args.size, levels=args.levels,
-            face_path=args.face or "new_face.npz",
+            face_path=args.face or "new_face.npz", rig=rig,
         )  # fmt: skip
     except Exception as exc:  # pygame.error and GL context errors carry no common base
+        rig.close()
         raise CLIError(f"cannot open the studio window: {exc}") from None
     try:
-        win.state.toggle_play()
+        if not args.paused:
+            win.state.toggle_play()
         win.run(seconds=args.seconds)
     finally:
         win.close()
+    return 0
+
+
+def _rig(args: argparse.Namespace, model):
+    """The devices and mapping of a live command: --device/--mapping, else what is connected, else the keyboard."""
+    from devices import DeviceError
+
+    from .live import LiveRig, default_devices, shipped_mapping
+    from .mapping import MappingError
+
+    specs = list(args.device or [])
+    mapping = args.mapping
+    if not specs:
+        specs, found, said = default_devices()
+        mapping = mapping or found
+        _console().print(said)
+    if mapping is None:
+        mapping = shipped_mapping(specs[0])
+        if mapping is None:
+            raise CLIError(f"no mapping for {specs[0]}: give --mapping FILE (facepuppet learn writes one)")
+    try:
+        return LiveRig(model, specs, mapping, rate=args.rate, wait=True)
+    except (DeviceError, MappingError) as exc:
+        raise CLIError(str(exc)) from None
+
+
+def cmd_devices(args: argparse.Namespace) -> int:
+    """List the controllers this machine can see, by kind, with the spec that opens each."""
+    from rich.table import Table
+
+    from devices import list_devices
+
+    found, notes = list_devices(args.kind)
+    table = Table(title="devices")
+    for col in ("kind", "spec", "description"):
+        table.add_column(col)
+    for d in found:
+        table.add_row(d.scheme, d.spec, d.description)
+    con = _console()
+    con.print(table)
+    for n in notes:
+        con.print(f"[dim]{n}[/]")
+    return 0
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    """Show every event of the given devices as it arrives, like a MIDI monitor; --log writes JSON lines."""
+    import json
+    import time
+
+    import devices
+
+    specs = args.spec or ["keyboard://"]
+    q = devices.EventQueue()
+    opened = []
+    con = _console()
+    log = open(args.log, "a", encoding="utf-8") if args.log else None  # noqa: SIM115 - closed in finally
+    try:
+        for s in specs:
+            opened.append(devices.open_device(s, q, wait=True))
+        con.print(f"monitoring {', '.join(specs)} (Ctrl+C stops)")
+        t0 = time.monotonic()
+        end = None if args.seconds is None else t0 + args.seconds
+        n = 0
+        while end is None or time.monotonic() < end:
+            ev = q.get(timeout=0.1)
+            if ev is None:
+                continue
+            n += 1
+            if log is not None:
+                log.write(json.dumps(ev.to_json()) + "\n")
+                log.flush()
+            if ev.control == devices.STATUS:
+                con.print(f"{ev.t - t0:9.3f}  {ev.device:<24} {'connected' if ev.value else 'DISCONNECTED'}")
+            else:
+                con.print(f"{ev.t - t0:9.3f}  {ev.device:<24} {ev.control:<16} {ev.value:+.4f}  {ev.kind}")
+    except devices.DeviceError as exc:
+        raise CLIError(str(exc)) from None
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for d in opened:
+            d.close()
+        if log is not None:
+            log.close()
+    return 0
+
+
+def cmd_learn(args: argparse.Namespace) -> int:
+    """Bind the control that moves next to a target, and write (or add to) the mapping file."""
+    import time
+
+    import devices
+
+    from .learn import append_entry, detect_control
+
+    q = devices.EventQueue()
+    try:
+        dev = devices.open_device(args.device, q, wait=True)
+    except devices.DeviceError as exc:
+        raise CLIError(str(exc)) from None
+    con = _console()
+    con.print(f"move the control for {args.target} on {args.device} (waiting {args.seconds:g} s)")
+    try:
+        found = detect_control(q, time.monotonic() + args.seconds)
+    finally:
+        dev.close()
+    if found is None:
+        raise CLIError(f"no control moved on {args.device} within {args.seconds:g} s")
+    entry = append_entry(args.mapping, found, args.target, device=args.device if args.filter else None)
+    con.print(f"{found.control} -> {args.target} written to {args.mapping}:\n{entry}")
     return 0
 
 
@@ -364,9 +478,33 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("-o", "--output", metavar="FILE.mp4", help="with --headless, the video to write")
     f.add_argument("--seconds", type=float, help="stop after this long (headless default: 10)")
     f.add_argument("--fps", type=float, default=30.0, help="with --headless, the video's frame rate")
+    f.add_argument(
+        "--device", action="append", metavar="SPEC", help="a controller (repeatable), e.g. midi://nanoKONTROL2"
+    )
+    f.add_argument("--mapping", metavar="FILE", help="the mapping file (default: the device's shipped mapping)")
+    f.add_argument("--rate", type=float, default=60.0, help="frame rate of the control engine (default 60)")
+    f.add_argument("--paused", action="store_true", help="start with the capture paused (Space plays)")
     f.add_argument("--mode", choices=("surface", "wire"), default="surface", help=argparse.SUPPRESS)
     f.add_argument("--markers", action="store_true", help=argparse.SUPPRESS)
     f.set_defaults(func=cmd_perform)
+
+    d = sub.add_parser("devices", help="list MIDI ports, gamepads, HID devices and serial ports")
+    d.add_argument("--kind", action="append", help="only these kinds (midi, gamepad, hid, serial, ...)")
+    d.set_defaults(func=cmd_devices)
+
+    m = sub.add_parser("monitor", help="show live control events; --log writes them as JSON lines")
+    m.add_argument("spec", nargs="*", help="device specs (default: the keyboard)")
+    m.add_argument("--log", metavar="FILE.jsonl", help="append every event to this log (replay:// plays it)")
+    m.add_argument("--seconds", type=float, help="stop after this long")
+    m.set_defaults(func=cmd_monitor)
+
+    lr = sub.add_parser("learn", help="bind the control that moves next to a target and write the mapping")
+    lr.add_argument("--device", required=True, metavar="SPEC")
+    lr.add_argument("--target", required=True, help="pc1, pc2, ... or pose:NAME")
+    lr.add_argument("--mapping", required=True, metavar="FILE", help="mapping file to create or add to")
+    lr.add_argument("--seconds", type=float, default=15.0, help="how long to wait for a control (default 15)")
+    lr.add_argument("--filter", action="store_true", help="bind to this device only (a device key in the entry)")
+    lr.set_defaults(func=cmd_learn)
 
     s = sub.add_parser("synth", help="write a synthetic capture from the face rig")
     s.add_argument("-o", "--output", required=True, help="output capture file (.trc, .c3d, .csv, .txt)")
@@ -380,10 +518,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``facepuppet`` script."""
+    from devices.base import DeviceError
+
+    from .mapping import MappingError
+
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (CaptureError, ModelError, CLIError) as exc:
+    except (CaptureError, ModelError, CLIError, MappingError, DeviceError) as exc:
         print(f"facepuppet: error: {exc}", file=sys.stderr)
         return 2
     except FileNotFoundError as exc:

@@ -479,6 +479,7 @@ class MappingState:
         self.last_side = np.zeros(n)
         self.touched = np.zeros(n)  # frame counter of the last input, for priority
         self.frame = 0
+        self.active = np.zeros(self.k, bool)  # components some channel with a value moved in the last frame
         if current is not None:
             for c in range(n):
                 w = self.weights[c]
@@ -574,6 +575,8 @@ class MappingState:
             out = np.where(self.picked, out, self.held)
             seen = seen | ~self.picked
         contrib = np.where(seen, out, 0.0)
+        observed = ~np.isnan(self.raw) | (self.is_button & (self.level > 0))
+        self.active = np.any((self.weights != 0) & observed[:, None], axis=0)
         return self._combine(contrib, seen)
 
     def _combine(self, contrib: np.ndarray, active: np.ndarray) -> np.ndarray:

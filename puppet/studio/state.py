@@ -70,6 +70,8 @@ class StudioState:
     overrides: np.ndarray = field(init=False)  # (k,) NaN where the component follows playback
     at_mean: bool = False
     clamp: bool = True
+    live: np.ndarray | None = None  # (k,) from the devices' mapping, where ``live_mask`` says it drives
+    live_mask: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.overrides = np.full(self.model.k, np.nan, dtype=np.float32)
@@ -83,11 +85,14 @@ class StudioState:
         return self.model.limits
 
     def raw(self) -> np.ndarray:
-        """Coefficients before the clamp: zero at the mean, else playback with the sliders' overrides."""
+        """Coefficients before the clamp: zero at the mean, else playback; then the devices' values for the
+        components the mapping drives; then the sliders' overrides."""
         if self.at_mean:
             base = np.zeros(self.k, dtype=np.float32)
         else:
             base = np.asarray(self.playback.current(), dtype=np.float32).copy()
+        if self.live is not None and self.live_mask is not None:
+            base[self.live_mask] = self.live[self.live_mask]
         held = ~np.isnan(self.overrides)
         base[held] = self.overrides[held]
         return base

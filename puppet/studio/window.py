@@ -62,6 +62,7 @@ class StudioWindow:
         clock: Callable[[], float] = time.perf_counter,
         vsync: bool = True,
         offscreen: bool = False,
+        rig=None,
     ) -> None:
         import moderngl
         import pygame
@@ -108,6 +109,7 @@ class StudioWindow:
         if scores is None:
             scores = np.zeros((1, model.k), dtype=np.float32)
         self.state = StudioState(model, Playback(np.asarray(scores, dtype=np.float32), rate))
+        self.rig = rig  # a puppet.live.LiveRig: devices, their mapping and the engine
         self.left = FaceRenderer(self.ctx, model, levels=levels)
         self.right = FaceRenderer(self.ctx, self.editor.to_model(), levels=levels)
         self._revision = self.editor.revision
@@ -200,7 +202,10 @@ class StudioWindow:
             self.size = pg.display.get_window_size()
             self._frame_cameras()
         elif event.type == pg.KEYDOWN:
-            self._key(event)
+            if not self._fader_key(event, True):
+                self._key(event)
+        elif event.type == pg.KEYUP:
+            self._fader_key(event, False)
         elif event.type == pg.MOUSEBUTTONDOWN:
             self._press(event)
         elif event.type == pg.MOUSEMOTION:
@@ -211,6 +216,21 @@ class StudioWindow:
             side = self.layout.face_at(*pg.mouse.get_pos()) or "left"
             for s in ("left", "right") if not pg.key.get_mods() & pg.KMOD_SHIFT else (side,):
                 self.cameras[s].zoom(0.9 ** float(event.y))
+
+    def _poll_rig(self) -> None:
+        if self.rig is not None:
+            self.state.live = self.rig.poll()
+            self.state.live_mask = self.rig.active
+
+    def _fader_key(self, event, down: bool) -> bool:
+        """Keys 1-8 play the keyboard fader box when one is open (Shift lowers); True when used."""
+        pg = self.pygame
+        kb = self.rig.keyboard() if self.rig is not None else None
+        if kb is None or not pg.K_1 <= event.key <= pg.K_8:
+            return False
+        direction = (-1 if event.mod & pg.KMOD_SHIFT else 1) if down else 0
+        kb.key(event.key - pg.K_1, direction)
+        return True
 
     def _key(self, event) -> None:
         pg = self.pygame
@@ -405,6 +425,21 @@ class StudioWindow:
             f"limits +-{float(st.limits.max()):g} sigma, norm <= {self.model.max_norm:.2f}", 12, y, DIM, small=True
         )
         ov.text("left: captured face   right: new face", 12, y + 16, DIM, small=True)
+        if self.rig is not None:
+            self._draw_devices(y + 44)
+
+    def _draw_devices(self, y: float) -> None:
+        ov = self.overlay
+        ov.text("devices", 12, y, DIM)
+        colours = {"open": (0.45, 0.85, 0.45, 1.0), "disconnected": (0.95, 0.40, 0.35, 1.0)}
+        for i, st in enumerate(self.rig.status()):
+            yy = y + 20 + 36 * i
+            ov.rect(12, yy + 4, 8, 8, colours.get(st.status, DIM))
+            ov.text(st.name[:28], 26, yy, TEXT, small=True)
+            detail = st.last or st.status
+            if st.status == "disconnected" and st.error:
+                detail = "disconnected: " + st.error
+            ov.text(detail[:36], 26, yy + 15, DIM, small=True)
 
     def _draw_status(self) -> None:
         ov, st = self.overlay, self.state
@@ -466,6 +501,7 @@ class StudioWindow:
             dt = now - self._last
         self._last = now
         self.state.tick(dt)
+        self._poll_rig()
         self.draw()
         self._flip()
         self.frames_drawn += 1
@@ -491,6 +527,7 @@ class StudioWindow:
         for event in events:
             self.handle(event)
         self.state.tick(dt)
+        self._poll_rig()
         self.draw()
         image = self.read_screen()
         self._flip()
@@ -509,6 +546,8 @@ class StudioWindow:
 
     def close(self) -> None:
         """Free the GL objects and close the window."""
+        if self.rig is not None:
+            self.rig.close()
         self.overlay.release()
         self.left.release()
         self.right.release()
