@@ -288,13 +288,14 @@ def cmd_perform(args: argparse.Namespace) -> int:
     from .studio.window import StudioWindow
 
     ses = _session(args)
+    rig = _rig(args, ses.model)
     if (
         not os.environ.get("DISPLAY")
         and not os.environ.get("WAYLAND_DISPLAY")
         and sys.platform.startswith("linux")
     ):
+        rig.close()
         raise CLIError("no display: run with --headless --seconds S -o FILE.mp4, or start an X server (Xvfb)")
-    rig = _rig(args, ses.model)
     try:
         win = StudioWindow(
             ses.model, ses.new_face, ses.scores, ses.rate, size=args.size, levels=args.levels,

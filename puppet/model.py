@@ -93,8 +93,9 @@ def _solve_randomized(
     """Halko, Martinsson and Tropp's randomized range finder with power iterations, run until converged.
 
     Each iteration is two passes over ``Xc`` and one QR of the (n, l) block, and ends with a free check: the
-    residual of the k Ritz triplets over the gap bounds the largest principal angle to the exact top-k
-    subspace, and the loop stops once that bound is under 1e-4 rad, or after ``power_iters`` iterations.
+    residual of the k Ritz triplets over the gap to the next Ritz value (Wedin's bound) bounds the largest
+    principal angle to the exact top-k subspace; the loop stops once that is under 1e-4 rad, or after
+    ``power_iters`` iterations.
     """
     import scipy.linalg
 

@@ -1,0 +1,120 @@
+"""The live commands as a user runs them: monitor with a log, replay of that log, learn, and the window with a
+simulated device and the keyboard fader box."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SIM = ROOT / "mappings" / "sim_demo.toml"
+
+
+def run(*args, check=True):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY",)}
+    proc = subprocess.run(
+        [sys.executable, "-m", "puppet.cli", *args], capture_output=True, text=True, env=env, cwd=ROOT
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"facepuppet {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
+    return proc
+
+
+def test_monitor_logs_events_that_replay_plays_back(tmp_path):
+    log = tmp_path / "perf.jsonl"
+    proc = run("monitor", f"sim://{SIM}", "--seconds", "0.6", "--log", str(log))
+    assert "fader1" in proc.stdout
+    records = [json.loads(line) for line in log.read_text().splitlines()]
+    assert {"device", "control", "value", "t", "kind"} <= set(records[1])
+    assert sum(r["control"] == "fader2" for r in records) >= 20
+    again = run("monitor", f"replay://{log}", "--seconds", "0.8")
+    assert again.stdout.count("fader2") >= 20
+
+
+def test_learn_writes_a_mapping_entry(tmp_path):
+    script = tmp_path / "ramp.toml"
+    script.write_text('version = 1\n[[control]]\nname = "still"\nwave = "constant"\noffset = 0.3\n'
+                      '[[control]]\nname = "knob7"\nwave = "ramp"\nstart = 0.2\nend = 0.9\nbegin = 0.1\nfinish = 0.6\n')  # fmt: skip
+    out = tmp_path / "learned.toml"
+    proc = run("learn", "--device", f"sim://{script}", "--target", "pc2", "--mapping", str(out), "--seconds", "5")
+    assert "knob7 -> pc2" in proc.stdout
+    from puppet.mapping import load_mapping
+
+    m = load_mapping(out, k=6)
+    assert m.entries[0].controls == ("knob7",) and m.entries[0].targets == ("pc2",)
+    run("learn", "--device", f"sim://{script}", "--target", "pc1", "--mapping", str(out), "--seconds", "5")
+    assert len(load_mapping(out).entries) == 2
+
+
+def test_bad_device_and_mapping_are_one_line_errors(tmp_path):
+    proc = run("monitor", "midi//oops", "--seconds", "0.1", check=False)
+    assert proc.returncode == 2 and "not a device spec" in proc.stderr and "Traceback" not in proc.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text('version = 1\n[[map]]\ncontrol = "a"\ntarget = "pc99"\n')
+    proc = run("perform", "--device", f"sim://{SIM}", "--mapping", str(bad), check=False)
+    assert proc.returncode == 2
+    assert "bad.toml:4: map[0].target" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.fixture
+def window(xvfb):
+    from puppet.live import LiveRig
+    from puppet.session import load_session
+    from puppet.studio.window import StudioWindow
+
+    made = []
+
+    def make(specs, mapping):
+        ses = load_session()
+        rig = LiveRig(ses.model, specs, mapping, wait=True)
+        w = StudioWindow(ses.model, ses.new_face, ses.scores, ses.rate, vsync=False, rig=rig)
+        made.append(w)
+        return w
+
+    yield make
+    for w in made:
+        w.close()
+
+
+def test_window_follows_a_simulated_device(window):
+    import time
+
+    from devices.sim import load_script
+
+    win = window([f"sim://{SIM}"], ROOT / "mappings" / "sim_default.toml")
+    win.state.playback.seek(100)
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and not win.rig.active[:3].all():
+        win.snapshot()
+        time.sleep(0.02)
+    c = win.coefficients()
+    assert win.rig.active[:3].all() and not win.rig.active[3:].any()
+    # the undriven components still follow the capture
+    np.testing.assert_allclose(c[3:], win.model.clamp(win.state.raw())[3:])
+    np.testing.assert_allclose(win.state.raw()[3:], win.state.playback.scores[100][3:])
+    # the lateral jaw (pc2) follows fader2, a slow sine, through an s-curve onto -2..2
+    script = load_script(SIM)
+    assert -2.0 <= c[1] <= 2.0
+    status = win.rig.status()
+    assert status[0].status == "open" and status[0].last
+    assert script.controls[1].name == "fader2"
+
+
+def test_keyboard_fader_box_moves_the_jaw(window):
+    import time
+
+    win = window(["keyboard://"], ROOT / "mappings" / "keyboard_default.toml")
+    pg = win.pygame
+    win.snapshot([pg.event.Event(pg.KEYDOWN, key=pg.K_1, mod=0, unicode="1", scancode=0)])
+    t_end = time.monotonic() + 0.6
+    while time.monotonic() < t_end:
+        win.snapshot()
+        time.sleep(0.01)
+    up = win.coefficients()[0]
+    win.snapshot([pg.event.Event(pg.KEYUP, key=pg.K_1, mod=0, unicode="1", scancode=0)])
+    assert win.rig.active[0]
+    assert up > 0.5  # fader1 rose from the middle: +sigma on pc1
