@@ -44,6 +44,8 @@ __all__ = [
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 9000
+RECEIVE_BUFFER = 1 << 20
+"""Bytes of UDP receive buffer asked for, so that a sender's burst waits instead of being dropped."""
 MAX_BATCH = 256
 """Datagrams handled per read before the events go out, so that a flood cannot starve the queue."""
 
@@ -196,6 +198,8 @@ class OscDevice(Device):
                         f"{self.spec.text}: cannot listen on UDP {self.host}:{port}: {why}{hint}"
                     ) from None
         assert server is not None
+        with contextlib.suppress(OSError):  # room for bursts; the kernel caps it at net.core.rmem_max
+            server.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
         wake_r, wake_w = socket.socketpair()
         wake_r.setblocking(False)
         wake_w.setblocking(False)

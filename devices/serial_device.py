@@ -44,6 +44,7 @@ from .serial_parse import (
     Calibrator,
     ControlRange,
     LineParser,
+    ParserStats,
     parse_channels,
     parse_range,
 )
@@ -161,6 +162,11 @@ class SerialDevice(Device):
                     self._port.cancel_read()
 
     # ---- public --------------------------------------------------------------------------------------------
+    @property
+    def stats(self) -> ParserStats:
+        """The line parser's counters (good and bad lines, bytes dropped, the last bad line), for the status."""
+        return self.parser.stats
+
     def write(self, data: bytes) -> None:
         """Send bytes to the device (a command to the sketch; on ``serial://loop`` they are read back)."""
         port = self._port
