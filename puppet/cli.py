@@ -424,6 +424,39 @@ def cmd_learn(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """Record each serial sensor's raw range while the performer moves it, and write a calibration file."""
+    from rich.live import Live
+
+    import devices
+    from devices.serial_device import calibrate
+    from devices.serial_parse import Calibrator
+
+    con = _console()
+    con.print(f"move every sensor on {args.spec} through its whole range ({args.seconds:g} s)")
+    cal = Calibrator()
+
+    with Live(console=con, refresh_per_second=8, transient=True) as live:
+
+        def progress(elapsed: float, c: Calibrator) -> None:
+            ranges = ", ".join(f"{n} {lo:g}..{hi:g}" for n, (lo, hi) in sorted(c.ranges.items()))
+            live.update(f"{elapsed:5.1f} s  {ranges}")
+
+        try:
+            result = calibrate(args.spec, args.seconds, progress, calibrator=cal)
+        except devices.DeviceError as exc:
+            raise CLIError(str(exc)) from None
+    result.save(args.output)
+    for name, r in sorted(result.controls.items()):
+        con.print(f"  {name}: {r.raw_min:g} .. {r.raw_max:g}")
+    if cal.unmoved():
+        con.print(f"[yellow]did not move: {', '.join(cal.unmoved())}[/]")
+    con.print(
+        f"calibration written to {args.output}; use it with {args.spec.split('?')[0]}?calibration={args.output}"
+    )
+    return 0
+
+
 def _add_session_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--capture", metavar="FILE", help="capture to play (default: the embedded synthetic capture)")
     p.add_argument("--model", metavar="MODEL.npz", help="face model (default: fitted from the capture)")
@@ -506,6 +539,12 @@ def build_parser() -> argparse.ArgumentParser:
     lr.add_argument("--seconds", type=float, default=15.0, help="how long to wait for a control (default 15)")
     lr.add_argument("--filter", action="store_true", help="bind to this device only (a device key in the entry)")
     lr.set_defaults(func=cmd_learn)
+
+    cb = sub.add_parser("calibrate", help="record a serial sensor's raw ranges and write a calibration file")
+    cb.add_argument("spec", help="serial spec, e.g. serial:///dev/ttyACM0?baud=115200&channels=flex1..flex5")
+    cb.add_argument("-o", "--output", default="calibration.toml", help="file to write (default calibration.toml)")
+    cb.add_argument("--seconds", type=float, default=10.0, help="how long to record (default 10)")
+    cb.set_defaults(func=cmd_calibrate)
 
     s = sub.add_parser("synth", help="write a synthetic capture from the face rig")
     s.add_argument("-o", "--output", required=True, help="output capture file (.trc, .c3d, .csv, .txt)")

@@ -118,3 +118,42 @@ def test_keyboard_fader_box_moves_the_jaw(window):
     win.snapshot([pg.event.Event(pg.KEYUP, key=pg.K_1, mod=0, unicode="1", scancode=0)])
     assert win.rig.active[0]
     assert up > 0.5  # fader1 rose from the middle: +sigma on pc1
+
+
+def test_calibrate_over_a_pty(tmp_path):
+    import pty
+    import threading
+    import time
+    import tty
+
+    master, slave = pty.openpty()
+    tty.setraw(master)
+    stop = threading.Event()
+
+    def sensor():
+        i = 0
+        while not stop.is_set():
+            a = 200 + (i % 50) * 12  # 200 .. 788
+            os.write(master, f"{a},{900 - a}\n".encode())
+            i += 1
+            time.sleep(0.005)
+
+    writer = threading.Thread(target=sensor, daemon=True)
+    writer.start()
+    out = tmp_path / "glove.toml"
+    try:
+        proc = run(
+            "calibrate", f"serial://{os.ttyname(slave)}?channels=thumb,index", "--seconds", "1.5", "-o", str(out)
+        )
+    finally:
+        stop.set()
+        writer.join()
+        os.close(master)
+        os.close(slave)
+    assert "calibration written" in proc.stdout
+    from devices.serial_parse import Calibration
+
+    cal = Calibration.load(out)
+    lo, hi = cal.controls["thumb"].raw_min, cal.controls["thumb"].raw_max
+    assert 190 < lo < 260 and 730 < hi < 800
+    assert cal.controls["index"].raw_max < 720
