@@ -25,16 +25,26 @@ MAX_RATE = 240.0
 class FrameStats:
     """Per-frame figures: how many events a frame used and how late they were (event time to frame time)."""
 
-    latencies: list[float] = field(default_factory=list)
+    chunks: list[np.ndarray] = field(default_factory=list)
     events: int = 0
     frames: int = 0
     late_frames: int = 0
 
+    def add(self, ran: float, stamps: list[float]) -> None:
+        """Record the latencies of one frame's events (the time it ran minus each event's time)."""
+        self.chunks.append(np.maximum(ran - np.asarray(stamps), 0.0))
+        self.events += len(stamps)
+
+    @property
+    def latencies(self) -> np.ndarray:
+        """Every event's latency in seconds, in arrival order."""
+        return np.concatenate(self.chunks) if self.chunks else np.zeros(0)
+
     def summary(self) -> dict[str, float]:
         """Median, p99 and max latency in milliseconds, and the counts."""
-        if not self.latencies:
+        if not self.chunks:
             return {"frames": self.frames, "events": self.events, "late_frames": self.late_frames}
-        lat = np.asarray(self.latencies) * 1000.0
+        lat = self.latencies * 1000.0
         return {
             "frames": self.frames,
             "events": self.events,
@@ -79,28 +89,30 @@ class Engine:
         """One frame at time ``t``: apply ``events`` (ControlEvent-like: device, control, value, t, kind) in
         order and return the clamped (k,) float32 coefficients. ``now`` is the clock's reading when the frame
         really ran (the latency figures use it; the coefficients never do)."""
-        latest: dict[tuple[str, str], tuple[float, str]] = {}
-        n = 0
         ran = t if now is None else now
+        latest: dict[tuple[str, str], float] = {}
+        stamps: list[float] = []
+        state = self.state
         for ev in events:
-            n += 1
-            self.stats.latencies.append(max(ran - ev.t, 0.0))
-            if ev.control == STATUS:
+            stamps.append(ev.t)
+            control = ev.control
+            if control == STATUS:
                 self.status[ev.device] = ev.value
-                continue
-            self.last_values[(ev.device, ev.control)] = ev.value
-            if ev.kind in ("button", "relative"):
-                self.state.feed(ev.device, ev.control, ev.value, ev.kind)
+            elif ev.kind == "continuous":
+                latest[(ev.device, control)] = ev.value
             else:
-                latest[(ev.device, ev.control)] = (ev.value, ev.kind)
-        for (device, control), (value, kind) in latest.items():
-            self.state.feed(device, control, value, kind)
+                self.last_values[(ev.device, control)] = ev.value
+                state.feed(ev.device, control, ev.value, ev.kind)
+        if latest:
+            self.last_values.update(latest)
+            state.feed_latest(latest)
+        if stamps:
+            self.stats.add(ran, stamps)
         mapped = self.state.evaluate(self.period)
         c = np.where(self.driven, mapped, self.base)
         if self.clamp:
             c = self.model.clamp(c)
         self.coefficients = c.astype(np.float32)
-        self.stats.events += n
         self.stats.frames += 1
         return self.coefficients
 

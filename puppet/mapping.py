@@ -410,6 +410,7 @@ class MappingState:
         self.keys: dict[tuple[str | None, str], list[int]] = {}
         for c, (e, j) in enumerate(chans):
             self.keys.setdefault((e.device, e.controls[j]), []).append(c)
+        self._routes: dict[tuple[str, str], list[int]] = {}
         self._by_control: dict[str, list[tuple[str | None, int]]] = {}
         for (dev, ctl), idxs in self.keys.items():
             for c in idxs:
@@ -479,7 +480,7 @@ class MappingState:
         self.last_side = np.zeros(n)
         self.touched = np.zeros(n)  # frame counter of the last input, for priority
         self.frame = 0
-        self.active = np.zeros(self.k, bool)  # components some channel with a value moved in the last frame
+        self._observed = None
         if current is not None:
             for c in range(n):
                 w = self.weights[c]
@@ -490,11 +491,34 @@ class MappingState:
     # ---------------------------------------------------------------- events
     def channels(self, device: str, control: str) -> list[int]:
         """The channels an event from ``device`` for ``control`` drives (entries may filter by device)."""
-        out = []
-        for dev, c in self._by_control.get(control, ()):
-            if dev is None or dev == device or dev in device:
-                out.append(c)
-        return out
+        key = (device, control)
+        hit = self._routes.get(key)
+        if hit is None:
+            hit = [
+                c for dev, c in self._by_control.get(control, ()) if dev is None or dev == device or dev in device
+            ]
+            self._routes[key] = hit
+        return hit
+
+    def feed_latest(self, latest: dict[tuple[str, str], float]) -> None:
+        """Apply the latest value of each continuous control at once (what a frame does with its events)."""
+        idx: list[int] = []
+        vals: list[float] = []
+        routes = self._routes
+        buttons = self.is_button
+        for key, v in latest.items():
+            chans = routes.get(key)
+            if chans is None:
+                chans = self.channels(*key)
+            for c in chans:
+                if buttons[c]:
+                    self.feed(key[0], key[1], v)
+                else:
+                    idx.append(c)
+                    vals.append(v)
+        if idx:
+            self.raw[idx] = vals
+            self.touched[idx] = self.frame + 1
 
     def feed(self, device: str, control: str, value: float, kind: str = "continuous") -> None:
         """Apply one control event: the latest value for a continuous control, a step for a relative encoder,
@@ -515,57 +539,95 @@ class MappingState:
                 self.raw[c] = value
 
     # ---------------------------------------------------------------- one frame
+    def _plan(self) -> None:
+        """Decide once which stages any channel needs, so a frame runs only those."""
+        self._scale = 1.0 / (self.in_hi - self.in_lo)
+        self._mid = (self.out_lo + self.out_hi) / 2.0
+        self._half = (self.out_hi - self.out_lo) / 2.0
+        self._span = self.out_hi - self.out_lo
+        self._any_bipolar = bool(self.bipolar.any())
+        self._any_invert = bool(self.invert.any())
+        self._any_dz = bool((self.deadzone > 0).any())
+        self._dz_gain = 1.0 / (1.0 - self.deadzone)
+        self._expo_idx = np.flatnonzero(self.curve == _EXPO)
+        self._scurve_idx = np.flatnonzero(self.curve == _SCURVE)
+        self._any_button = bool(self.is_button.any())
+        self._any_filter = bool(self.has_filter.any())
+        self._any_pair = bool((self.pair >= 0).any())
+        self._nonzero = self.weights != 0
+
     def evaluate(self, dt: float) -> np.ndarray:
         """Advance one frame of ``dt`` seconds and return the (k,) coefficients the mapping asks for."""
+        if not hasattr(self, "_scale"):
+            self._plan()
         self.frame += 1
-        seen = ~np.isnan(self.raw)
-        u = np.clip((np.where(seen, self.raw, self.in_lo) - self.in_lo) / (self.in_hi - self.in_lo), 0.0, 1.0)
+        raw = self.raw
+        seen = raw == raw  # not NaN
+        u = (np.where(seen, raw, self.in_lo) - self.in_lo) * self._scale
+        np.maximum(u, 0.0, out=u)
+        np.minimum(u, 1.0, out=u)
         # position about the rest point: the centre for a bipolar input, the low end otherwise
-        s = np.where(self.bipolar, 2.0 * u - 1.0, u)
-        s = np.where(self.invert, np.where(self.bipolar, -s, 1.0 - s), s)
-        mag = np.abs(s)
-        dz = self.deadzone
-        mag = np.where(mag <= dz, 0.0, (mag - dz) / (1.0 - dz))
-        shaped = mag
-        if (self.curve == _EXPO).any() or (self.curve == _SCURVE).any():
-            p = mag**self.expo
-            shaped = np.where(self.curve == _EXPO, p, shaped)
-            q = (1.0 - mag) ** self.expo
-            shaped = np.where(self.curve == _SCURVE, p / np.maximum(p + q, 1e-300), shaped)
+        if self._any_bipolar:
+            s = np.where(self.bipolar, 2.0 * u - 1.0, u)
+        else:
+            s = u
+        if self._any_invert:
+            s = np.where(self.invert, np.where(self.bipolar, -s, 1.0 - s), s)
+        if self._any_bipolar:
+            sign = np.sign(s)
+            mag = np.abs(s)
+        else:
+            sign, mag = 1.0, s
+        if self._any_dz:
+            mag = np.maximum(mag - self.deadzone, 0.0) * self._dz_gain
+        shaped = mag if not (len(self._expo_idx) or len(self._scurve_idx) or self.points) else mag.copy()
+        if len(self._expo_idx):
+            i = self._expo_idx
+            shaped[i] = mag[i] ** self.expo[i]
+        if len(self._scurve_idx):
+            i = self._scurve_idx
+            p, q = mag[i] ** self.expo[i], (1.0 - mag[i]) ** self.expo[i]
+            shaped[i] = p / np.maximum(p + q, 1e-300)
         for c, (xs, ys) in self.points.items():
             shaped[c] = np.interp(mag[c], xs, ys)
-        signed = np.sign(s) * shaped
-        mid, half = (self.out_lo + self.out_hi) / 2.0, (self.out_hi - self.out_lo) / 2.0
-        out = np.where(self.bipolar, mid + signed * half, self.out_lo + shaped * (self.out_hi - self.out_lo))
+        if self._any_bipolar:
+            signed = sign * shaped
+            out = np.where(self.bipolar, self._mid + signed * self._half, self.out_lo + shaped * self._span)
+        else:
+            signed = shaped
+            out = self.out_lo + shaped * self._span
         # x/y pairs limited to the unit circle
-        if (self.pair >= 0).any():
+        if self._any_pair:
             has = self.pair >= 0
             r = np.sqrt(signed**2 + np.where(has, signed[np.maximum(self.pair, 0)], 0.0) ** 2)
             scale = np.where(has & (r > 1.0), 1.0 / np.maximum(r, 1e-300), 1.0)
-            out = np.where(has & self.bipolar, mid + signed * scale * half, out)
+            out = np.where(has & self.bipolar, self._mid + signed * scale * self._half, out)
         # buttons: a target level (pressed or latched) approached at the attack and release rates
-        if self.is_button.any():
+        if self._any_button:
             on = np.where(self.toggle, self.latched, self.pressed)
             rate_up = np.where(self.attack > 0, dt / np.maximum(self.attack, 1e-12), np.inf)
             rate_dn = np.where(self.release > 0, dt / np.maximum(self.release, 1e-12), np.inf)
             level = np.where(on, np.minimum(self.level + rate_up, 1.0), np.maximum(self.level - rate_dn, 0.0))
             self.level = np.where(self.is_button, level, self.level)
-            out = np.where(self.is_button, self.out_lo + self.level * (self.out_hi - self.out_lo), out)
+            out = np.where(self.is_button, self.out_lo + self.level * self._span, out)
+            observed = seen | (self.is_button & (self.level > 0))
             seen = seen | self.is_button
+        else:
+            observed = seen
         # One Euro smoothing, at the frame rate
-        if self.has_filter.any():
-            first = np.isnan(self.x_prev)
-            x_prev = np.where(first, out, self.x_prev)
-            dx = (out - x_prev) / dt
-            a_d = 1.0 / (1.0 + 1.0 / (2.0 * np.pi * self.d_cutoff * dt))
-            edx = self.dx_prev + a_d * (dx - self.dx_prev)
-            cutoff = self.min_cutoff + self.beta * np.abs(edx)
-            a = 1.0 / (1.0 + 1.0 / (2.0 * np.pi * cutoff * dt))
+        if self._any_filter:
+            if getattr(self, "_dt", None) != dt:  # the smoothing factors that depend on dt alone
+                self._dt, self._tdt = dt, 2.0 * np.pi * dt
+                self._a_d = 1.0 / (1.0 + 1.0 / (self._tdt * self.d_cutoff))
+            x_prev = np.where(self.x_prev == self.x_prev, self.x_prev, out)
+            dx = (out - x_prev) * (1.0 / dt)
+            edx = self.dx_prev + self._a_d * (dx - self.dx_prev)
+            a = 1.0 / (1.0 + 1.0 / (self._tdt * (self.min_cutoff + self.beta * np.abs(edx))))
             filt = x_prev + a * (out - x_prev)
             upd = self.has_filter & seen
             self.x_prev = np.where(upd, filt, self.x_prev)
             self.dx_prev = np.where(upd, edx, self.dx_prev)
-            out = np.where(self.has_filter & seen, filt, out)
+            out = np.where(upd, filt, out)
         # soft takeover: a pick-up fader holds the current value until it crosses it
         if not self.picked.all():
             side = np.sign(out - self.held)
@@ -575,14 +637,21 @@ class MappingState:
             out = np.where(self.picked, out, self.held)
             seen = seen | ~self.picked
         contrib = np.where(seen, out, 0.0)
-        observed = ~np.isnan(self.raw) | (self.is_button & (self.level > 0))
-        self.active = np.any((self.weights != 0) & observed[:, None], axis=0)
+        self._observed = observed
         return self._combine(contrib, seen)
 
+    @property
+    def active(self) -> np.ndarray:
+        """(k,) bool: the components that some channel with a value (or a sounding button) moves."""
+        observed = getattr(self, "_observed", None)
+        if observed is None:
+            return np.zeros(self.k, bool)
+        return (self._nonzero & observed[:, None]).any(axis=0)
+
     def _combine(self, contrib: np.ndarray, active: np.ndarray) -> np.ndarray:
-        per = contrib[:, None] * self.weights  # (n, k)
         if self.combine == "add":
-            return per.sum(axis=0)
+            return contrib @ self.weights
+        per = contrib[:, None] * self.weights  # (n, k)
         if self.combine == "max":
             idx = np.argmax(np.abs(per), axis=0)
             return per[idx, np.arange(self.k)]

@@ -309,10 +309,16 @@ class FaceModel:
         The radial step only shrinks, so the per-component limits still hold after it. Works on (k,) or (B, k).
         """
         c = np.asarray(c)
+        if c.ndim == 1:  # the frame loop's case: a few small operations, no einsum
+            out = np.minimum(np.maximum(c, -self.limits, out=out), self.limits, out=out)
+            n2 = float(out.dot(out))
+            if n2 > self.max_norm * self.max_norm:
+                out *= self.max_norm / np.sqrt(n2)
+            return out
         out = np.clip(c, -self.limits, self.limits, out=out)
         norm = np.sqrt(np.einsum("...i,...i->...", out, out))
         scale = np.where(norm > self.max_norm, self.max_norm / np.maximum(norm, 1e-300), 1.0)
-        out *= scale[..., None] if out.ndim > 1 else scale
+        out *= scale[..., None]
         return out
 
     def in_valid_space(self, c: np.ndarray, tol: float = 1e-9) -> np.ndarray:

@@ -5,7 +5,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # xvfb for the real-window tests; Mesa (llvmpipe) for OpenGL through EGL offscreen and GLX in Xvfb
-SYSTEM_PACKAGES=(xvfb xauth libegl1 libegl-mesa0 libgl1 libglx-mesa0 libgl1-mesa-dri)
+# jackd2 and libasound2 for MIDI through python-rtmidi on a JACK dummy server
+SYSTEM_PACKAGES=(xvfb xauth libegl1 libegl-mesa0 libgl1 libglx-mesa0 libgl1-mesa-dri jackd2 libasound2)
 
 if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
   missing=()
