@@ -92,7 +92,7 @@ def main() -> None:
         chans = [NaiveChannel(["linear", "expo", "s-curve"][i % 3]) for i in range(n)]
         out = np.zeros(k)
 
-        def naive_frame(chans=chans, n=n, frame=frame):
+        def naive_frame(chans=chans, frame=frame, out=out):
             frame[0] += 1
             t = frame[0] / 60
             out[:] = 0

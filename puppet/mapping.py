@@ -567,10 +567,7 @@ class MappingState:
         np.maximum(u, 0.0, out=u)
         np.minimum(u, 1.0, out=u)
         # position about the rest point: the centre for a bipolar input, the low end otherwise
-        if self._any_bipolar:
-            s = np.where(self.bipolar, 2.0 * u - 1.0, u)
-        else:
-            s = u
+        s = np.where(self.bipolar, 2.0 * u - 1.0, u) if self._any_bipolar else u
         if self._any_invert:
             s = np.where(self.invert, np.where(self.bipolar, -s, 1.0 - s), s)
         if self._any_bipolar:
