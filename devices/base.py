@@ -100,7 +100,10 @@ def parse_spec(text: str) -> DeviceSpec:
     """Parse a device spec ``scheme://target?key=value&...``; an unknown scheme is a DeviceError listing them."""
     if "://" not in text:
         raise DeviceError(f"{text!r} is not a device spec: write scheme://target, e.g. midi://nanoKONTROL2")
-    parts = urlsplit(text)
+    try:
+        parts = urlsplit(text)
+    except ValueError as exc:  # e.g. an unbalanced "[" in a port name
+        raise DeviceError(f"{text!r}: {exc}; quote odd characters in the name (%5B for [)") from None
     scheme = parts.scheme.lower()
     if scheme not in SCHEMES:
         raise DeviceError(f"{text}: unknown device kind {scheme!r}; known: {', '.join(SCHEMES)}")

@@ -99,8 +99,10 @@ class MidiParser:
         self._data: list[int] = []
         self._sysex = False
         self._hires: dict[tuple[int, str], list[int]] = {}  # (channel, control name) -> [msb, lsb]
-        self._select: dict[int, list] = {}  # channel -> [active "nrpn"/"rpn"/None, nrpn [msb, lsb], rpn [msb, lsb]]
-        self._param_data: dict[tuple[int, str, int], list[int]] = {}  # (channel, "nrpn"/"rpn", param) -> [msb, lsb]
+        # channel -> [the active selection "nrpn"/"rpn"/None, NRPN [msb, lsb], RPN [msb, lsb]]
+        self._select: dict[int, list] = {}
+        # (channel, "nrpn"/"rpn", parameter) -> its value's [msb, lsb]
+        self._param_data: dict[tuple[int, str, int], list[int]] = {}
 
     # ---- bytes -------------------------------------------------------------------------------------------
     def feed(self, data: Iterable[int]) -> list[Parsed]:

@@ -164,7 +164,9 @@ def parse_profile(data: dict, path: str = "<profile>", profile_id: str | None = 
             if other is not None:
                 if as_lsb:
                     problem = f"is 14-bit, so it also takes {what} (its LSB), which controls.{other} uses"
-                    raise _fail(path, f"controls.{cname}.bits", problem, f"remove bits = 14 or move controls.{other}")
+                    raise _fail(
+                        path, f"controls.{cname}.bits", problem, f"remove bits = 14 or move controls.{other}"
+                    )
                 if other_lsb:
                     raise _fail(
                         path,
@@ -195,7 +197,10 @@ def _parse_control(cname: str, entry: object, path: str, default_channel: int | 
     key = f"controls.{cname}"
     if not _NAME_RE.match(cname) or cname == STATUS:
         raise _fail(
-            path, key, "is not a usable control name", "use letters, digits, _ . - and start with a letter, e.g. fader1"
+            path,
+            key,
+            "is not a usable control name",
+            "use letters, digits, _ . - and start with a letter, e.g. fader1",
         )
     if not isinstance(entry, dict):
         raise _fail(path, key, f"must be a table, got {entry!r}", f"write e.g. {cname} = {{ cc = 7 }}")
@@ -205,21 +210,30 @@ def _parse_control(cname: str, entry: object, path: str, default_channel: int | 
     sources = [s for s in SOURCES if s in entry]
     if not sources:
         raise _fail(
-            path, key, f"says none of {', '.join(SOURCES)}", f"add the message it sends, e.g. {cname} = {{ cc = 7 }}"
+            path,
+            key,
+            f"says none of {', '.join(SOURCES)}",
+            f"add the message it sends, e.g. {cname} = {{ cc = 7 }}",
         )
     if len(sources) > 1:
-        raise _fail(path, key, f"has both {sources[0]} and {sources[1]}", "keep the one message this control sends")
+        raise _fail(
+            path, key, f"has both {sources[0]} and {sources[1]}", "keep the one message this control sends"
+        )
     source = sources[0]
     raw = entry[source]
     number: int | None
     if source in ("pitchbend", "pressure"):
         if raw is not True:
-            raise _fail(path, f"{key}.{source}", f"must be true, got {raw!r}", f"write {cname} = {{ {source} = true }}")
+            raise _fail(
+                path, f"{key}.{source}", f"must be true, got {raw!r}", f"write {cname} = {{ {source} = true }}"
+            )
         number = None
     else:
         top = _RANGES[source]
         if not _is_int(raw) or not 0 <= raw <= top:
-            raise _fail(path, f"{key}.{source}", f"{raw!r} is not a {source} number", f"write a number from 0 to {top}")
+            raise _fail(
+                path, f"{key}.{source}", f"{raw!r} is not a {source} number", f"write a number from 0 to {top}"
+            )
         number = int(raw)
         if source == "cc" and nrpn and number in NRPN_SELECT_CCS:
             raise _fail(
@@ -238,14 +252,24 @@ def _parse_control(cname: str, entry: object, path: str, default_channel: int | 
             raise _fail(path, f"{key}.relative", "only a CC can be a relative encoder", "remove relative")
         if relative not in RELATIVE_ENCODINGS:
             raise _fail(
-                path, f"{key}.relative", f"{relative!r} is not an encoding", f"write one of {', '.join(RELATIVE_ENCODINGS)}"
+                path,
+                f"{key}.relative",
+                f"{relative!r} is not an encoding",
+                f"write one of {', '.join(RELATIVE_ENCODINGS)}",
             )
     allowed = KINDS[source]
     kind = entry.get("kind", "relative" if relative else allowed[0])
     if kind not in allowed:
-        raise _fail(path, f"{key}.kind", f"{kind!r} is not a kind a {source} can have", f"write one of {', '.join(allowed)}")
+        raise _fail(
+            path,
+            f"{key}.kind",
+            f"{kind!r} is not a kind a {source} can have",
+            f"write one of {', '.join(allowed)}",
+        )
     if kind == "relative" and relative is None:
-        raise _fail(path, f"{key}.kind", "a relative control needs its encoding", 'add relative = "twos_complement"')
+        raise _fail(
+            path, f"{key}.kind", "a relative control needs its encoding", 'add relative = "twos_complement"'
+        )
     if relative is not None and kind != "relative":
         raise _fail(path, f"{key}.kind", f"a relative encoder cannot be {kind!r}", "remove kind (it is relative)")
 
@@ -257,7 +281,10 @@ def _parse_control(cname: str, entry: object, path: str, default_channel: int | 
             raise _fail(path, f"{key}.bits", f"a {source} has no 14-bit form here", "remove bits")
         if source == "cc" and number is not None and number > 31:
             raise _fail(
-                path, f"{key}.bits", f"a 14-bit CC is an MSB 0-31 (its LSB is n+32), not {number}", "use the MSB's number"
+                path,
+                f"{key}.bits",
+                f"a 14-bit CC is an MSB 0-31 (its LSB is n+32), not {number}",
+                "use the MSB's number",
             )
         if relative is not None:
             raise _fail(path, f"{key}.bits", "a relative encoder is 7-bit", "remove bits = 14")
