@@ -35,7 +35,14 @@ def shipped_mapping(spec_text: str, profile: str | None = None) -> Path | None:
     """The mapping shipped in ``mappings/`` for a device (by its profile name, else its kind), if any."""
     from devices import parse_spec
 
-    scheme = parse_spec(spec_text).scheme
+    spec = parse_spec(spec_text)
+    scheme = spec.scheme
+    profile = profile or spec.param("profile")
+    if profile is None and scheme == "midi":
+        from devices.midi_profiles import find_profile
+
+        found = find_profile(spec.target)
+        profile = getattr(found, "id", None) if found is not None else None
     names = []
     if profile:
         names.append(f"{profile.lower()}_default.toml")
@@ -127,8 +134,9 @@ def default_devices() -> tuple[list[str], Path | None, str]:
     for info in found:
         if info.scheme in ("keyboard", "sim", "replay", "osc"):
             continue
-        profile = getattr(info, "profile", None)
-        m = shipped_mapping(info.spec, profile)
+        if info.scheme == "serial" or "virtual:" in info.spec:
+            continue  # a serial port or a virtual port could be anything: name it with --device
+        m = shipped_mapping(info.spec)
         if m is not None:
             return [info.spec], m, f"found {info.description}: {info.spec} with {m.name}"
     m = MAPPINGS_DIR / "keyboard_default.toml"
