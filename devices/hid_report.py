@@ -32,9 +32,10 @@ from .base import DeviceError
 KINDS = ("axis", "trigger", "fader", "flex", "button", "hat")
 """Field kinds: ``axis`` -> -1..1; ``trigger``, ``fader``, ``flex`` -> 0..1; ``button`` -> 0/1; ``hat`` -> x/y."""
 
-UNIT_KINDS = ("trigger", "fader", "flex")
 DEFAULT_BITS = {"button": 1, "hat": 4}
-HAT_DIRECTIONS: tuple[tuple[int, int], ...] = ((0, -1), (1, -1), (1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1))
+HAT_DIRECTIONS: tuple[tuple[int, int], ...] = (
+    (0, -1), (1, -1), (1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1),
+)  # fmt: skip
 """(x, y) of hat positions 0-7: north, north-east, ... clockwise; y is positive down."""
 
 PROFILE_DIR = Path(__file__).parent / "profiles" / "hid"
@@ -42,7 +43,9 @@ PROFILE_DIR = Path(__file__).parent / "profiles" / "hid"
 
 _PROFILE_KEYS = {"name", "description", "source", "confidence", "vendor_id", "product_ids", "reports"}
 _REPORT_KEYS = {"id", "length", "fields"}
-_FIELD_KEYS = {"name", "kind", "byte", "bit", "bit_offset", "bits", "signed", "logical_min", "logical_max", "invert", "usage"}
+_FIELD_KEYS = {
+    "name", "kind", "byte", "bit", "bit_offset", "bits", "signed", "logical_min", "logical_max", "invert", "usage",
+}  # fmt: skip
 
 
 class ProfileError(DeviceError):
@@ -205,7 +208,9 @@ def _field(file: str, where: str, d: Any, report_id: int | None, length: int | N
         raise fail(unknown[0], "unknown key", f"use only {', '.join(sorted(_FIELD_KEYS))}")
     name = d.get("name")
     if not isinstance(name, str) or not name.strip() or name != name.strip().lower() or " " in name:
-        raise fail("name", f"{name!r} is not a control name", 'give a lower-case name without spaces, e.g. name = "leftx"')
+        raise fail(
+            "name", f"{name!r} is not a control name", 'give a lower-case name without spaces, e.g. name = "leftx"'
+        )
     where = f"{where} ({name!r})"
     kind = d.get("kind")
     if kind not in KINDS:
@@ -238,7 +243,9 @@ def _field(file: str, where: str, d: Any, report_id: int | None, length: int | N
     where_key = "bit_offset" if "bit_offset" in d else "byte"
     if report_id is not None and offset < 8:
         raise fail(
-            where_key, "the field overlaps byte 0, which holds the report id", "data starts at byte 1 in a numbered report"
+            where_key,
+            "the field overlaps byte 0, which holds the report id",
+            "data starts at byte 1 in a numbered report",
         )
     if length is not None and offset + bits > 8 * length:
         raise fail(
@@ -276,10 +283,14 @@ def _report(file: str, where: str, d: Any) -> ReportLayout:
         raise ProfileError(f"{file}: {where}: expected a table; write each report as [[reports]]")
     unknown = sorted(set(d) - _REPORT_KEYS)
     if unknown:
-        raise ProfileError(f"{file}: {where}.{unknown[0]}: unknown key; use only {', '.join(sorted(_REPORT_KEYS))}")
+        raise ProfileError(
+            f"{file}: {where}.{unknown[0]}: unknown key; use only {', '.join(sorted(_REPORT_KEYS))}"
+        )
     rid = d.get("id")
     if rid is not None and (not _int(rid) or not 1 <= rid <= 255):
-        raise ProfileError(f"{file}: {where}.id: {rid!r} is not a report id; give 1..255 (0 means no id: leave it out)")
+        raise ProfileError(
+            f"{file}: {where}.id: {rid!r} is not a report id; give 1..255 (0 means no id: leave it out)"
+        )
     length = d.get("length")
     if length is not None and (not _int(length) or length < 1):
         raise ProfileError(f"{file}: {where}.length: {length!r} is not a length; give the report size in bytes")
@@ -289,7 +300,8 @@ def _report(file: str, where: str, d: Any) -> ReportLayout:
     fields = [_field(file, f"{where}.fields[{i}]", f, rid, length) for i, f in enumerate(raw_fields)]
 
     ordered = sorted(fields, key=lambda f: f.bit_offset)
-    for a, b in zip(ordered, ordered[1:], strict=False):
+    for i, b in enumerate(ordered[1:], 1):
+        a = max(ordered[:i], key=lambda f: f.end_bit)  # the field reaching furthest so far
         if b.bit_offset < a.end_bit:
             raise ProfileError(
                 f"{file}: {where}.fields: {b.name!r} (bits {b.bit_offset}..{b.end_bit - 1}) overlaps {a.name!r} "
@@ -333,7 +345,9 @@ def parse_profile(data: dict[str, Any], file: str = "<profile>") -> HidProfile:
         raise ProfileError(f"{file}: vendor_id: missing while product_ids are given; add vendor_id = 0x....")
     raw_reports = data.get("reports")
     if not isinstance(raw_reports, list) or not raw_reports:
-        raise ProfileError(f"{file}: reports: no input reports; add a [[reports]] table with its [[reports.fields]]")
+        raise ProfileError(
+            f"{file}: reports: no input reports; add a [[reports]] table with its [[reports.fields]]"
+        )
     reports = tuple(_report(file, f"reports[{i}]", r) for i, r in enumerate(raw_reports))
     numbered = [r.report_id is not None for r in reports]
     if any(numbered) and not all(numbered):
@@ -390,7 +404,9 @@ def _load_dir(directory: Path) -> dict[str, HidProfile]:
     for file in sorted(directory.glob("*.toml")):
         profile = load_profile(file)
         if profile.name in out:
-            raise ProfileError(f"{file.name}: name: {profile.name!r} is also the name of another profile; rename one")
+            raise ProfileError(
+                f"{file.name}: name: {profile.name!r} is also the name of another profile; rename one"
+            )
         out[profile.name] = profile
     return out
 
@@ -406,11 +422,15 @@ def find_profile(name: str, profiles: dict[str, HidProfile] | None = None) -> Hi
     raise ProfileError(f"no HID profile named {name!r}; known: {known} (or give the path of a .toml profile)")
 
 
-def profile_for(vendor_id: int, product_id: int, profiles: dict[str, HidProfile] | None = None) -> HidProfile | None:
+def profile_for(
+    vendor_id: int, product_id: int, profiles: dict[str, HidProfile] | None = None
+) -> HidProfile | None:
     """The one profile made for this VID/PID (None when there is none); several are a ProfileError."""
     profiles = load_profiles() if profiles is None else profiles
     hits = [p for p in profiles.values() if p.matches(vendor_id, product_id)]
     if len(hits) > 1:
         names = ", ".join(p.name for p in hits)
-        raise ProfileError(f"{vendor_id:04x}:{product_id:04x} matches several HID profiles ({names}); choose one with ?profile=")
+        raise ProfileError(
+            f"{vendor_id:04x}:{product_id:04x} matches several HID profiles ({names}); choose one with ?profile="
+        )
     return hits[0] if hits else None

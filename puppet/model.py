@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 FORMAT_VERSION = 1
 """Version of the ``.npz`` layout written by :meth:`FaceModel.save`; files from a newer version are refused."""
@@ -28,6 +29,18 @@ DEFAULT_LIMIT = 3.0
 
 class ModelError(ValueError):
     """A face model could not be fitted, loaded or used; the message says why and what to do."""
+
+
+_CONTROLLER: ThreadpoolController | None = None
+
+
+def _one_blas_thread():
+    """A context limiting BLAS to one thread, through a cached controller (threadpool_limits() rescans every
+    loaded library, about 0.8 ms: more than a small fit). Small matrices run 2-3x faster on one thread."""
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER.limit(limits=1, user_api="blas")
 
 
 def chi_quantile(k: int, p: float = 0.9973) -> float:
@@ -54,11 +67,14 @@ def _solve_covariance(Xc: np.ndarray, k: int | None) -> tuple[np.ndarray, np.nda
     n = Xc.shape[0]
     cov = Xc.T @ Xc
     cov /= n - 1
+    var, comps = _solve_covariance_matrix(cov)
+    return (var, comps) if k is None else (var[:k], comps[:k])
+
+
+def _solve_covariance_matrix(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     w, v = np.linalg.eigh(cov)
     order = np.argsort(w)[::-1]
     w, v = w[order], v[:, order]
-    if k is not None:
-        w, v = w[:k], v[:, :k]
     return np.clip(w, 0.0, None), v.T
 
 
@@ -213,19 +229,25 @@ class FaceModel:
         if k is None and not 0 < variance <= 1:
             raise ModelError(f"variance fraction must be in (0, 1], got {variance}")
         mean = X.mean(axis=0)
-        Xc = X - mean
-        total = float(np.einsum("ij,ij->", Xc, Xc) / (n - 1))
         chosen = pick_solver(n, d, k) if solver == "auto" else solver
         small = n * d <= 400_000
-        with threadpool_limits(1 if small else None):
+        with _one_blas_thread() if small else nullcontext():
             if chosen == "covariance":
-                var, comps = _solve_covariance(Xc, None)
-            elif chosen == "gram":
-                var, comps = _solve_gram(Xc, k)
-            elif chosen == "svd":
-                var, comps = _solve_svd(Xc, k)
-            elif chosen == "randomized":
-                if k is None:
+                # the covariance from X itself (X'X - n m m'), with no centred copy of the data; its trace is the
+                # total variance
+                cov = X.T @ X
+                cov -= n * np.outer(mean, mean)
+                cov /= n - 1
+                total = float(np.trace(cov))
+                var, comps = _solve_covariance_matrix(cov)
+            elif chosen in ("gram", "svd", "randomized"):
+                Xc = X - mean
+                total = float(np.einsum("ij,ij->", Xc, Xc) / (n - 1))
+                if chosen == "gram":
+                    var, comps = _solve_gram(Xc, k)
+                elif chosen == "svd":
+                    var, comps = _solve_svd(Xc, k)
+                elif k is None:
                     var, comps = cls._randomized_to_fraction(Xc, total, variance)
                 else:
                     var, comps = _solve_randomized(Xc, k)

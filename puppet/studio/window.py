@@ -74,6 +74,7 @@ class StudioWindow:
         pygame.font.init()
         self.pygame = pygame
         self.offscreen = offscreen
+        self.pads = None
         if offscreen:
             # the same window drawn into a framebuffer of a headless (EGL) context: pictures and videos of the
             # studio on a machine with no display
@@ -87,6 +88,11 @@ class StudioWindow:
             )
         else:
             release_egl_thread()
+            from devices.gamepad import GamepadHub
+
+            # the window's thread now owns SDL's event queue: gamepads are fed from handle(), not their own thread
+            self.pads = GamepadHub.get()
+            self.pads.use_window()
             pygame.display.init()
             for attr, value in (
                 (pygame.GL_CONTEXT_MAJOR_VERSION, 3),
@@ -196,6 +202,8 @@ class StudioWindow:
     def handle(self, event) -> None:
         """Apply one pygame event to the studio."""
         pg = self.pygame
+        if self.pads is not None:
+            self.pads.feed(event)  # joystick and controller events go to the gamepad devices
         if event.type == pg.QUIT:
             self.running = False
         elif event.type == pg.VIDEORESIZE or event.type == getattr(pg, "WINDOWSIZECHANGED", -1):
@@ -556,3 +564,5 @@ class StudioWindow:
             self.ctx.release()
         else:
             self.pygame.display.quit()
+            if self.pads is not None:
+                self.pads.release_window()
