@@ -73,7 +73,7 @@ def main() -> None:
     X = rng.standard_normal((400, k)) @ rng.standard_normal((k, 117))
     model = FaceModel.fit(X, k=k)
     table = Table(title="one engine frame: feed the frame's events, evaluate the mapping, clamp (median)")
-    for col in ("controls", "engine us / frame", "naive Python us / frame", "naive / engine"):
+    for col in ("controls", "evaluate us", "engine frame us", "naive Python us", "naive / engine"):
         table.add_column(col, justify="right")
     result64 = None
     for n in (8, 16, 64, 256):
@@ -102,10 +102,14 @@ def main() -> None:
             model.clamp(out)
 
         e_us, n_us = median_us(engine_frame), median_us(naive_frame)
+        st = eng.state
+        ev_us = median_us(lambda st=st: st.evaluate(1 / 60))
         if n == 64:
             result64 = e_us
-        table.add_row(str(n), f"{e_us:.1f}", f"{n_us:.1f}", f"{n_us / e_us:.2f}")
+        table.add_row(str(n), f"{ev_us:.1f}", f"{e_us:.1f}", f"{n_us:.1f}", f"{n_us / e_us:.2f}")
     Console().print(table)
+    print("evaluate: the mapping alone over every channel; engine frame: taking the frame's events")
+    print("(one per control), the mapping, the clamp; naive: the same transform as one Python object per control")
     print(
         f"target: under 50 us a frame for 64 controls: {'met' if result64 < 50 else 'not met'} ({result64:.1f} us)"
     )

@@ -90,24 +90,22 @@ class Engine:
         order and return the clamped (k,) float32 coefficients. ``now`` is the clock's reading when the frame
         really ran (the latency figures use it; the coefficients never do)."""
         ran = t if now is None else now
-        latest: dict[tuple[str, str], float] = {}
-        stamps: list[float] = []
+        events = events if isinstance(events, list) else list(events)
         state = self.state
-        for ev in events:
-            stamps.append(ev.t)
-            control = ev.control
-            if control == STATUS:
-                self.status[ev.device] = ev.value
-            elif ev.kind == "continuous":
-                latest[(ev.device, control)] = ev.value
-            else:
-                self.last_values[(ev.device, control)] = ev.value
-                state.feed(ev.device, control, ev.value, ev.kind)
+        # the common case in one pass: the latest value of each continuous control
+        latest = {(ev.device, ev.control): ev.value for ev in events if ev.kind == "continuous"}
+        if len(latest) < len(events):  # status events, button edges and encoder steps, in order
+            for ev in events:
+                if ev.control == STATUS:
+                    self.status[ev.device] = ev.value
+                elif ev.kind != "continuous":
+                    self.last_values[(ev.device, ev.control)] = ev.value
+                    state.feed(ev.device, ev.control, ev.value, ev.kind)
         if latest:
             self.last_values.update(latest)
             state.feed_latest(latest)
-        if stamps:
-            self.stats.add(ran, stamps)
+        if events:
+            self.stats.add(ran, [ev.t for ev in events])
         mapped = self.state.evaluate(self.period)
         c = np.where(self.driven, mapped, self.base)
         if self.clamp:

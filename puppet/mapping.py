@@ -411,6 +411,7 @@ class MappingState:
         for c, (e, j) in enumerate(chans):
             self.keys.setdefault((e.device, e.controls[j]), []).append(c)
         self._routes: dict[tuple[str, str], list[int]] = {}
+        self._plain: dict[tuple[str, str], tuple[list[int], list[int]]] = {}
         self._by_control: dict[str, list[tuple[str | None, int]]] = {}
         for (dev, ctl), idxs in self.keys.items():
             for c in idxs:
@@ -504,18 +505,21 @@ class MappingState:
         """Apply the latest value of each continuous control at once (what a frame does with its events)."""
         idx: list[int] = []
         vals: list[float] = []
-        routes = self._routes
-        buttons = self.is_button
+        plain = self._plain
         for key, v in latest.items():
-            chans = routes.get(key)
-            if chans is None:
+            route = plain.get(key)
+            if route is None:
                 chans = self.channels(*key)
-            for c in chans:
-                if buttons[c]:
-                    self.feed(key[0], key[1], v)
-                else:
-                    idx.append(c)
-                    vals.append(v)
+                route = plain[key] = (
+                    [c for c in chans if not self.is_button[c]],
+                    [c for c in chans if self.is_button[c]],
+                )
+            cont, buttons = route
+            if cont:
+                idx.extend(cont)
+                vals.extend([v] * len(cont))
+            if buttons:
+                self.feed(key[0], key[1], v)
         if idx:
             self.raw[idx] = vals
             self.touched[idx] = self.frame + 1
