@@ -43,6 +43,15 @@ def shipped_mapping(spec_text: str, profile: str | None = None) -> Path | None:
 
         found = find_profile(spec.target)
         profile = getattr(found, "id", None) if found is not None else None
+    if profile is None and scheme == "hid" and ":" in spec.target:
+        from devices.hid_report import profile_for
+
+        try:
+            vid, pid = (int(x, 16) for x in spec.target.split(":")[:2])
+            found = profile_for(vid, pid)
+        except ValueError:
+            found = None
+        profile = found.name if found is not None else None
     names = []
     if profile:
         names.append(f"{profile.lower()}_default.toml")
@@ -136,7 +145,7 @@ def default_devices() -> tuple[list[str], Path | None, str]:
             continue
         if info.scheme == "serial" or "virtual:" in info.spec:
             continue  # a serial port or a virtual port could be anything: name it with --device
-        m = shipped_mapping(info.spec)
+        m = shipped_mapping(info.spec, getattr(info, "profile", None))
         if m is not None:
             return [info.spec], m, f"found {info.description}: {info.spec} with {m.name}"
     m = MAPPINGS_DIR / "keyboard_default.toml"

@@ -113,3 +113,14 @@ def test_run_loop_with_an_injected_clock(model):
     assert len(frames) == 30
     assert frames[0][1] == pytest.approx(3.0) and frames[-1][1] == pytest.approx(3.0)
     np.testing.assert_allclose(np.diff([t for t, _ in frames]), 1 / 60)
+
+
+def test_an_event_log_replays_bit_identically(model, tmp_path):
+    import json
+
+    from devices.replay import read_log
+
+    log = tmp_path / "take.jsonl"
+    log.write_text("".join(json.dumps(e.to_json()) + "\n" for e in events(seed=3)))
+    runs = [Engine(model, parse_mapping(MAP), rate=120).replay(read_log(log)) for _ in range(2)]
+    assert runs[0].tobytes() == runs[1].tobytes()
