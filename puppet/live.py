@@ -87,6 +87,7 @@ class LiveRig:
         self.specs = list(specs)
         self.log: list = []
         self.keep_log = False
+        self.last_events: list = []
         try:
             for spec in specs:
                 self.devices.append(devices.open_device(spec, self.events, clock, wait=wait))
@@ -107,6 +108,7 @@ class LiveRig:
     def poll(self, t: float | None = None) -> np.ndarray:
         """Drain the queue and step the engine once; returns the (k,) coefficients."""
         events = self.events.drain()
+        self.last_events = events
         if self.keep_log:
             self.log.extend(events)
         now = self.clock()

@@ -63,6 +63,17 @@ class Layout:
         f = self.faces
         return Rect(f.x + f.w / 2, f.y, f.w / 2, f.h)
 
+    @property
+    def timeline(self) -> Rect:
+        """The scrub bar along the bottom of the face views."""
+        f = self.faces
+        return Rect(f.x + 10, f.y + f.h - 16, f.w - 20, 10)
+
+    def timeline_fraction(self, px: float) -> float:
+        """Where along the take a press at x = ``px`` on the timeline points, 0..1."""
+        t = self.timeline
+        return max(0.0, min(1.0, (px - t.x) / t.w)) if t.w > 0 else 0.0
+
     def rows_visible(self) -> int:
         return max(0, int((self.panel.h - 34) // ROW_HEIGHT))
 
@@ -107,7 +118,11 @@ class Layout:
 
 
 KEYS: tuple[tuple[str, str], ...] = (
-    ("Space", "play / pause the capture"),
+    ("Space", "play / pause the capture (or the take)"),
+    ("R", "record: a count-in, then a take; over a take, a pass of the mapped components"),
+    ("L", "loop on / off"),
+    ("I / O / P", "punch in / punch out here / clear the punch range"),
+    ("click the timeline", "scrub"),
     ("Left / Right", "step one frame (Shift: ten)"),
     ("Home", "back to the first frame"),
     ("0", "reset to the mean face"),
@@ -120,7 +135,7 @@ KEYS: tuple[tuple[str, str], ...] = (
     ("E", "edit mode for the new face (right)"),
     ("Tab / Shift+Tab", "edit mode: select the component to edit (or the mean)"),
     ("drag a marker", "edit mode: move it; its mirror follows (Shift: alone)"),
-    ("Ctrl+Z / Ctrl+Y", "undo / redo an edit"),
+    ("Ctrl+Z / Ctrl+Y", "undo / redo an edit (outside edit mode: undo the last pass)"),
     ("Ctrl+S / Ctrl+O", "save / load the new face"),
     ("H or F1", "show / hide these keys"),
     ("Esc or Q", "quit"),

@@ -116,6 +116,13 @@ class StudioWindow:
             scores = np.zeros((1, model.k), dtype=np.float32)
         self.state = StudioState(model, Playback(np.asarray(scores, dtype=np.float32), rate))
         self.rig = rig  # a puppet.live.LiveRig: devices, their mapping and the engine
+        from .recorder import StudioRecorder
+
+        meta = {"model_sha256": model.hash(), "source": model.metadata.get("source")}
+        if rig is not None:
+            meta.update(mapping=rig.mapping.source, devices=list(rig.specs), rate=rig.engine.rate)
+        self.recorder = StudioRecorder(model.k, meta)
+        self.capture_playback = self.state.playback
         self.left = FaceRenderer(self.ctx, model, levels=levels)
         self.right = FaceRenderer(self.ctx, self.editor.to_model(), levels=levels)
         self._revision = self.editor.revision
@@ -225,6 +232,16 @@ class StudioWindow:
             for s in ("left", "right") if not pg.key.get_mods() & pg.KMOD_SHIFT else (side,):
                 self.cameras[s].zoom(0.9 ** float(event.y))
 
+    def _record_frame(self, dt: float) -> None:
+        rec = self.recorder
+        if rec.state == "idle":
+            return
+        take_time = self.state.playback._t if rec.overdubbing else None
+        events = self.rig.last_events if self.rig is not None else None
+        if rec.tick(dt, take_time, self.coefficients(), events) and rec.overdubbing:
+            self.state.playback.playing = True  # the take underneath plays while the pass records
+            self.state.at_mean = False
+
     def _poll_rig(self) -> None:
         if self.rig is not None:
             self.state.live = self.rig.poll()
@@ -287,8 +304,31 @@ class StudioWindow:
             self.edit_component = order[(i + (-1 if shift else 1)) % len(order)]
             what = "the mean" if self.edit_component is None else f"PC{self.edit_component + 1}"
             self.say(f"editing {what}")
+        elif ctrl and k == pg.K_z and not self.edit_mode and self.recorder.overdubbing:
+            ok = self.recorder.undo_pass()
+            self._show_take(keep_time=True)
+            self.say("last pass undone" if ok else "no pass to undo")
         elif ctrl and k == pg.K_z:
             self.say("undone" if self.editor.undo() else "nothing to undo")
+        elif k == pg.K_r and not ctrl:
+            self._record_key()
+        elif k == pg.K_l and not ctrl:
+            pb = self.state.playback
+            pb.loop = not pb.loop
+            self.say(f"loop {'on' if pb.loop else 'off'}")
+        elif k == pg.K_i and not ctrl:
+            t = self.state.playback.time
+            hi = self.recorder.punch[1] if self.recorder.punch else float("inf")
+            self.recorder.punch = (t, max(hi, t))
+            self.say(f"punch in at {t:.2f} s")
+        elif k == pg.K_o and not ctrl:
+            t = self.state.playback.time
+            lo = self.recorder.punch[0] if self.recorder.punch else 0.0
+            self.recorder.punch = (min(lo, t), t)
+            self.say(f"punch out at {t:.2f} s")
+        elif k == pg.K_p and not ctrl:
+            self.recorder.punch = None
+            self.say("punch range cleared")
         elif ctrl and k == pg.K_y:
             self.say("redone" if self.editor.redo() else "nothing to redo")
         elif ctrl and k == pg.K_s:
@@ -296,6 +336,50 @@ class StudioWindow:
             self.say(f"new face saved to {self.face_path}")
         elif ctrl and k == pg.K_o:
             self.load_face(self.face_path)
+
+    def _scrub(self, x: float) -> None:
+        pb = self.state.playback
+        self.state.at_mean = False
+        pb.seek(int(round(self.layout.timeline_fraction(x) * max(pb.n_frames - 1, 0))))
+
+    def _draw_timeline(self) -> None:
+        ov, t, pb = self.overlay, self.layout.timeline, self.state.playback
+        ov.rect(t.x, t.y + 3, t.w, 4, (0.12, 0.13, 0.15, 0.85))
+        frac = pb.frame / max(pb.n_frames - 1, 1)
+        colour = (0.90, 0.25, 0.25, 1.0) if self.recorder.state == "recording" else FOLLOW
+        ov.rect(t.x, t.y + 3, t.w * frac, 4, colour)
+        if self.recorder.punch and pb.n_frames:
+            total = pb.n_frames / pb.rate
+            lo, hi = (min(max(v / total, 0.0), 1.0) for v in self.recorder.punch)
+            ov.rect(t.x + lo * t.w, t.y, max((hi - lo) * t.w, 2), 10, (0.95, 0.62, 0.25, 0.45))
+        ov.rect(t.x + t.w * frac - 2, t.y, 4, 10, TEXT)
+
+    def _record_key(self) -> None:
+        rec = self.recorder
+        if rec.state == "idle":
+            mask = self.rig.driven if self.rig is not None else None
+            rec.toggle(mask)
+            if rec.overdubbing and self.recorder.punch:
+                self.state.playback.seek(int(self.recorder.punch[0] * self.state.playback.rate))
+            what = "overdub of the mapped components" if rec.overdubbing else "a new take"
+            self.say(f"count-in: {what}")
+        else:
+            take = rec.toggle()
+            if take is not None:
+                self._show_take(keep_time=False)
+                self.say(f"take: {take.n_frames} frames, {take.duration:.2f} s ({len(rec.stack.layers)} passes)")
+
+    def _show_take(self, keep_time: bool) -> None:
+        """Play the recorded take (all passes applied) instead of the capture."""
+        take = self.recorder.take
+        if take is None:
+            return
+        old = self.state.playback
+        pb = Playback(take.coeffs, take.rate, loop=old.loop)
+        pb.seek(old.frame if keep_time else 0)
+        self.state.playback = pb
+        self.state.release()
+        self.state.at_mean = False
 
     def load_face(self, path: str | Path) -> None:
         """Replace the new face by a face file (an edited face or any model with the same markers)."""
@@ -317,6 +401,10 @@ class StudioWindow:
         pg = self.pygame
         x, y = event.pos
         lay = self.layout
+        if event.button == 1 and (lay.timeline.contains(x, y) or lay.timeline.contains(x, y + 3)):
+            self.drag = Drag("scrub", last=(x, y))
+            self._scrub(x)
+            return
         slider = lay.slider_at(x, y)
         if slider is not None:
             if event.button == 1:
@@ -344,7 +432,9 @@ class StudioWindow:
         x, y = event.pos
         dx, dy = x - d.last[0], y - d.last[1]
         d.last = (x, y)
-        if d.kind == "slider":
+        if d.kind == "scrub":
+            self._scrub(x)
+        elif d.kind == "slider":
             self.state.set_slider(d.index, self.layout.slider_value(d.index, x, float(self.state.limits[d.index])))
         elif d.kind == "orbit":
             for cam in {id(c): c for c in self.cameras.values()}.values():
@@ -391,6 +481,7 @@ class StudioWindow:
             ctx.clear(*bg, 1.0, depth=1.0, viewport=vp)
             renderer.draw(coeffs, vp, self.cameras[side], draw_as, markers)
         ctx.disable(moderngl.DEPTH_TEST)
+        self._draw_timeline()
         self._draw_panel()
         self._draw_status()
         if self.edit_mode:
@@ -466,6 +557,15 @@ class StudioWindow:
             parts.append(f"EDIT {what}")
         if not st.clamp:
             parts.append("clamp off")
+        rec = self.recorder
+        if rec.state == "countin":
+            parts.append(f"COUNT-IN {rec.beats_left()}")
+        elif rec.state == "recording":
+            parts.append("REC pass" if rec.overdubbing else "REC")
+        elif rec.take is not None:
+            parts.append(f"take {rec.take.duration:.1f} s, {len(rec.stack.layers)} passes")
+        if rec.punch:
+            parts.append(f"punch {rec.punch[0]:.1f}-{rec.punch[1]:.1f} s")
         if self.message and self.clock() < self._message_until:
             parts.append(self.message)
         ov.text("   |   ".join(parts), 10, s.y + 6, TEXT)
@@ -510,6 +610,7 @@ class StudioWindow:
         self._last = now
         self.state.tick(dt)
         self._poll_rig()
+        self._record_frame(dt)
         self.draw()
         self._flip()
         self.frames_drawn += 1
@@ -536,6 +637,7 @@ class StudioWindow:
             self.handle(event)
         self.state.tick(dt)
         self._poll_rig()
+        self._record_frame(dt)
         self.draw()
         image = self.read_screen()
         self._flip()

@@ -1,0 +1,100 @@
+"""Recording in the real window under Xvfb: count-in, a take, an overdub pass of the mapped components, undo."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+@pytest.fixture
+def win(xvfb):
+    from puppet.live import LiveRig
+    from puppet.session import load_session
+    from puppet.studio.window import StudioWindow
+
+    ses = load_session()
+    rig = LiveRig(
+        ses.model,
+        [f"sim://{ROOT / 'mappings' / 'sim_demo.toml'}"],
+        ROOT / "mappings" / "sim_default.toml",
+        wait=True,
+    )
+    w = StudioWindow(ses.model, ses.new_face, ses.scores, ses.rate, vsync=False, rig=rig)
+    yield w
+    w.close()
+
+
+def key(win, k, mod=0):
+    pg = win.pygame
+    return [pg.event.Event(pg.KEYDOWN, key=k, mod=mod, unicode="", scancode=0)]
+
+
+def frames(win, n, dt=1 / 30):
+    for _ in range(n):
+        win.snapshot(dt=dt)
+
+
+def test_record_a_take_then_overdub_and_undo(win):
+    import time
+
+    pg = win.pygame
+    win.state.toggle_play()
+    deadline = time.monotonic() + 5
+    while not win.rig.active[:3].all() and time.monotonic() < deadline:
+        win.snapshot(dt=1 / 30)
+    win.snapshot(key(win, pg.K_r))
+    assert win.recorder.state == "countin"
+    frames(win, 44)  # 1.47 s: still counting in (3 beats of 0.5 s)
+    assert win.recorder.state == "countin" and win.recorder.beats_left() == 1
+    frames(win, 2)
+    assert win.recorder.state == "recording"
+    frames(win, 60)
+    win.snapshot(key(win, pg.K_r))
+    take = win.recorder.take
+    assert win.recorder.state == "idle" and take is not None
+    assert 59 <= take.n_frames <= 62
+    assert take.metadata["model_sha256"] == win.model.hash()
+    assert take.metadata["mapping"].endswith("sim_default.toml")
+    assert win.state.playback.n_frames == take.n_frames  # the window now plays the take
+    first = take.coeffs.copy()
+
+    # a pass over the take: the sim mapping drives pc1-pc3, so pc4-pc6 must stay bit for bit
+    win.state.playback.seek(0)
+    win.snapshot(key(win, pg.K_r))
+    frames(win, 46)
+    assert win.recorder.state == "recording" and win.state.playback.playing
+    frames(win, 40)
+    win.snapshot(key(win, pg.K_r))
+    second = win.recorder.take.coeffs
+    assert len(win.recorder.stack.layers) == 1
+    assert second[:, 3:].tobytes() == first[:, 3:].tobytes()
+    assert not np.array_equal(second[:, :3], first[:, :3])
+    # undo the pass: exactly the first take again
+    win.snapshot(key(win, pg.K_z, pg.KMOD_CTRL))
+    assert win.recorder.take.coeffs.tobytes() == first.tobytes()
+
+
+def test_punch_range_and_loop_keys(win):
+    pg = win.pygame
+    win.state.playback.seek(30)
+    win.snapshot(key(win, pg.K_i))
+    win.state.playback.seek(60)
+    win.snapshot(key(win, pg.K_o))
+    assert win.recorder.punch == pytest.approx((2.0, 4.0))
+    win.snapshot(key(win, pg.K_p))
+    assert win.recorder.punch is None
+    loop = win.state.playback.loop
+    win.snapshot(key(win, pg.K_l))
+    assert win.state.playback.loop is not loop
+
+
+def test_clicking_the_timeline_scrubs(win):
+    pg = win.pygame
+    t = win.layout.timeline
+    x = t.x + 0.5 * t.w
+    win.snapshot([pg.event.Event(pg.MOUSEBUTTONDOWN, pos=(int(x), int(t.y + 5)), button=1),
+                  pg.event.Event(pg.MOUSEBUTTONUP, pos=(int(x), int(t.y + 5)), button=1)])  # fmt: skip
+    n = win.state.playback.n_frames
+    assert abs(win.state.playback.frame - n / 2) <= 2
