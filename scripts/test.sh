@@ -23,5 +23,9 @@ PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[test]"
+# the Khronos glTF validator, for the .glb export test (Node.js and npm come with the machine)
+if command -v npm >/dev/null 2>&1; then
+  npm install --prefix tools --no-package-lock --no-audit --no-fund --silent >/dev/null
+fi
 .venv/bin/ruff check .
 exec .venv/bin/python -m pytest "$@"
