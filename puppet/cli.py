@@ -288,6 +288,7 @@ def cmd_perform(args: argparse.Namespace) -> int:
     from .studio.window import StudioWindow
 
     ses = _session(args)
+    _offer_recovery(args.library)
     rig = _rig(args, ses.model)
     if (
         not os.environ.get("DISPLAY")
@@ -299,7 +300,7 @@ def cmd_perform(args: argparse.Namespace) -> int:
     try:
         win = StudioWindow(
             ses.model, ses.new_face, ses.scores, ses.rate, size=args.size, levels=args.levels,
-            face_path=args.face or "new_face.npz", rig=rig,
+            face_path=args.face or "new_face.npz", rig=rig, library=args.library,
         )  # fmt: skip
     except Exception as exc:  # pygame.error and GL context errors carry no common base
         rig.close()
@@ -311,6 +312,28 @@ def cmd_perform(args: argparse.Namespace) -> int:
     finally:
         win.close()
     return 0
+
+
+def _offer_recovery(library: str) -> None:
+    """After a crash, say which takes were left unfinished, and recover them when the user agrees."""
+    from .takes import TakeLibrary
+
+    lib = TakeLibrary(library)
+    left = lib.unfinished()
+    if not left:
+        return
+    con = _console()
+    names = ", ".join(getattr(t, "slate", str(t)) for t in left)
+    con.print(f"[yellow]{len(left)} take(s) in {library}/ were not finished (a crash?): {names}[/]")
+    answer = "n"
+    if sys.stdin is not None and sys.stdin.isatty():
+        answer = input("recover them now? [Y/n] ").strip().lower() or "y"
+    if answer.startswith("y"):
+        for t in left:
+            take = lib.recover(getattr(t, "path", t))
+            con.print(f"  {take.slate or t}: {take.n_frames} frames recovered")
+    else:
+        con.print(f"  run `facepuppet recover --library {library}` to bring them back")
 
 
 def _rig(args: argparse.Namespace, model):
@@ -457,6 +480,247 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _record_model(args: argparse.Namespace):
+    """The face model a recording is made with: --model, else the one fitted from --capture (or the default)."""
+    from .model import FaceModel
+
+    if args.model:
+        return FaceModel.load(args.model)
+    args.face = None
+    return _session(args).model
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    """Record a take headless: run the devices' engine at the rate for S seconds, journaling every frame."""
+    import signal
+    import threading
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .takes import TakeLibrary, record, take_metadata
+
+    if not args.device:
+        raise CLIError("record needs --device SPEC (repeatable), e.g. --device sim://mappings/sim_demo.toml")
+    if not args.seconds > 0:
+        raise CLIError(f"--seconds must be positive, got {args.seconds:g}")
+    library = TakeLibrary(args.library)
+    if args.output:
+        path = Path(args.output)
+        slate = args.slate or (path.name[: -len(".take")] if path.name.endswith(".take") else path.stem)
+        if path.exists():
+            raise CLIError(f"{path}: already exists, and a take is never overwritten; choose another name")
+    else:
+        slate = args.slate
+        if slate is not None and library.path_for(slate).exists():
+            raise CLIError(f"{library.path_for(slate)}: already exists; choose another --slate")
+    model = _record_model(args)
+    rig = _rig(args, model)
+    con = _console()
+    writer = None
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+
+        def _stop(_signum, _frame):
+            raise KeyboardInterrupt
+
+        old_term = signal.signal(signal.SIGTERM, _stop)  # a polite kill finishes the take like Ctrl+C
+    try:
+        meta = take_metadata(
+            model, rig.mapping, rig.specs, args.rate, slate or "", args.notes or "", [d.name for d in rig.devices]
+        )
+        try:
+            if args.output:
+                from .journal import JournalWriter
+
+                writer = JournalWriter(path, meta, model.k)
+            else:
+                writer = library.create(meta, model.k, args.scene, args.shot, slate)
+                path, slate = writer.path, writer.metadata["slate"]
+        except (FileExistsError, ValueError) as exc:
+            raise CLIError(f"cannot start the take: {exc}") from None
+        except OSError as exc:
+            raise CLIError(f"cannot write {exc.filename or path}: {exc.strerror}") from None
+        expected = int(args.seconds * args.rate + 1e-6)
+        con.print(
+            f"recording {slate} to {path}: {args.seconds:g} s at {args.rate:g} Hz (Ctrl+C stops early)",
+            markup=False,
+            soft_wrap=True,
+        )
+        with Progress(
+            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("frames"),
+            TimeElapsedColumn(), console=con, transient=False,
+        ) as progress:  # fmt: skip
+            task = progress.add_task(slate, total=expected)
+            every = max(1, int(args.rate // 10))
+
+            def on_frame(n: int, _t: float) -> None:
+                if n % every == 0:
+                    progress.update(task, completed=n)
+
+            result = record(rig.engine, rig.events.drain, writer, args.seconds, on_frame=on_frame)
+            progress.update(task, completed=result.frames)
+        writer.close(result.summary())
+    finally:
+        if writer is not None and not writer.closed:
+            writer.close({"aborted": "the recorder stopped on an error"})
+        rig.close()
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+    lat = result.latency
+    con.print(
+        f"{slate}: {result.frames} frames of {result.expected} ({result.dropped} dropped, "
+        f"{result.late_frames} late), {result.journal.events} events, {result.elapsed:.2f} s"
+        + (" (stopped early)" if result.interrupted else ""),
+        markup=False,
+        soft_wrap=True,
+    )
+    if "median_ms" in lat:
+        con.print(
+            f"latency: median {lat['median_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms"
+        )
+    con.print(
+        f"journal: {result.journal.bytes / 1e6:.2f} MB in {result.journal.flushes} flushes, "
+        f"worst flush interval {result.journal.max_flush_gap_s * 1000:.1f} ms"
+    )
+    con.print(f"take written to {path}", markup=False, soft_wrap=True)
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    """Finish crashed takes: the one named, or every unfinished take in the library; say what came back."""
+    from .journal import JournalError, recover_journal
+    from .takes import TakeLibrary
+
+    con = _console()
+    if args.take:
+        paths = [Path(args.take)]
+        if not paths[0].exists():
+            raise CLIError(f"{args.take}: no such take")
+    else:
+        library = TakeLibrary(args.library)
+        paths = library.unfinished()
+        if not paths:
+            con.print(f"no unfinished takes in {library.folder}", markup=False, soft_wrap=True)
+            return 0
+        con.print(f"{len(paths)} unfinished take(s) in {library.folder}", markup=False, soft_wrap=True)
+    failed = []
+    for p in paths:
+        try:
+            _, report = recover_journal(p)
+        except JournalError as exc:
+            if args.take:
+                raise
+            failed.append(str(exc))
+            con.print(str(exc), style="red", markup=False, soft_wrap=True)
+            continue
+        con.print(str(report), markup=False, soft_wrap=True)
+    if failed:
+        raise CLIError(f"{len(failed)} take(s) could not be recovered: {failed[0]}")
+    return 0
+
+
+def _span(text: str) -> tuple[float | None, float | None]:
+    try:
+        a, b = text.split(":")
+        return (float(a) if a.strip() else None, float(b) if b.strip() else None)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--trim takes START:END in seconds (either may be empty), got {text!r}"
+        ) from None
+
+
+def _blend_arg(text: str) -> tuple[str, float | None]:
+    """``OTHER`` or ``OTHER:W``: the other take and its weight (a colon in a path with no number is the path)."""
+    head, sep, tail = text.rpartition(":")
+    if sep:
+        try:
+            return head, float(tail)
+        except ValueError:
+            pass
+    return text, None
+
+
+def cmd_edit(args: argparse.Namespace) -> int:
+    """Apply one edit to a take (trim, retime, resample, smooth, blend) and write the result as a new take."""
+    from . import edits
+    from .journal import load_take, write_take
+
+    take = load_take(args.take)
+    other = None
+    if args.blend is not None:
+        other_path, weight = _blend_arg(args.blend)
+        other = load_take(other_path)
+    method = "cubic" if args.cubic else "linear"
+    try:
+        if args.trim is not None:
+            out = edits.trim(take, *args.trim)
+        elif args.retime is not None:
+            text = args.retime.strip().lower()
+            try:
+                number = float(text[:-1] if text.endswith("s") else text)
+            except ValueError:
+                raise CLIError(f"--retime takes a factor (1.5) or a duration (12s), got {args.retime!r}") from None
+            if text.endswith("s"):
+                out = edits.retime(take, new_duration=number, method=method)
+            else:
+                out = edits.retime(take, factor=number, method=method)
+        elif args.resample is not None:
+            out = edits.resample(take, args.resample, method)
+        elif args.smooth is not None:
+            out = edits.smooth(take, args.smooth)
+        else:
+            out = edits.blend(take, other, weight=weight, crossfade=args.crossfade, method=method)
+    except ValueError as exc:
+        raise CLIError(f"{args.take}: {exc}") from None
+    write_take(out, args.output)
+    op = out.metadata["edits"][-1]["op"]
+    _console().print(
+        f"{args.output}: {op} of {args.take}: {out.n_frames} frames at {out.rate:g} Hz, {out.duration:.3f} s",
+        markup=False,
+        soft_wrap=True,
+    )
+    return 0
+
+
+def _add_take_commands(sub) -> None:
+    """The recording subcommands: record (headless), recover, edit."""
+    rc = sub.add_parser("record", help="record a take headless from devices, crash-safe")
+    rc.add_argument(
+        "--device", action="append", metavar="SPEC", help="a controller (repeatable), e.g. sim://script.toml"
+    )
+    rc.add_argument("--mapping", metavar="FILE", help="the mapping file (default: the device's shipped mapping)")
+    rc.add_argument("--seconds", type=float, required=True, help="how long to record")
+    rc.add_argument("-o", "--output", metavar="TAKE", help="the take file (default: the next slate in --library)")
+    rc.add_argument("--rate", type=float, default=60.0, help="frame rate of the engine, 1..240 (default 60)")
+    rc.add_argument("--slate", help="the take's slate name (default: -o's name, or the library's next)")
+    rc.add_argument("--library", default="takes", metavar="DIR", help="the take library folder (default ./takes)")
+    rc.add_argument("--scene", default="1", help="scene of the next slate in the library (default 1)")
+    rc.add_argument("--shot", default="1", help="shot of the next slate in the library (default 1)")
+    rc.add_argument("--notes", help="free text kept with the take")
+    rc.add_argument("--model", metavar="MODEL.npz", help="face model (default: fitted from the capture)")
+    rc.add_argument("--capture", metavar="FILE", help="capture to fit the model from (default: the embedded one)")
+    rc.add_argument("--format", help="capture format when the extension does not say")
+    rc.set_defaults(func=cmd_record)
+
+    rv = sub.add_parser("recover", help="finish crashed takes, keeping every frame that reached the disk")
+    rv.add_argument("take", nargs="?", help="a take file (default: every unfinished take in --library)")
+    rv.add_argument("--library", default="takes", metavar="DIR", help="the take library folder (default ./takes)")
+    rv.set_defaults(func=cmd_recover)
+
+    ed = sub.add_parser("edit", help="trim, retime, resample, smooth or blend a take into a new take")
+    ed.add_argument("take", help="the take to edit")
+    ed.add_argument("-o", "--output", required=True, metavar="OUT", help="the edited take to write")
+    one = ed.add_mutually_exclusive_group(required=True)
+    one.add_argument("--trim", type=_span, metavar="A:B", help="keep seconds A to B (either may be left out)")
+    one.add_argument("--retime", metavar="F|Ns", help="stretch time by F (2: half speed), or to N seconds")
+    one.add_argument("--resample", type=float, metavar="HZ", help="resample to HZ frames a second")
+    one.add_argument("--smooth", type=float, metavar="HZ", help="zero-phase low-pass at HZ")
+    one.add_argument("--blend", metavar="OTHER[:W]", help="mix another take in with weight W (default 0.5)")
+    ed.add_argument("--cubic", action="store_true", help="cubic splines for --resample, --retime, --blend")
+    ed.add_argument("--crossfade", type=float, metavar="S", help="with --blend: ease into OTHER over S seconds")
+    ed.set_defaults(func=cmd_edit)
+
+
 def _add_session_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--capture", metavar="FILE", help="capture to play (default: the embedded synthetic capture)")
     p.add_argument("--model", metavar="MODEL.npz", help="face model (default: fitted from the capture)")
@@ -518,6 +782,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--mapping", metavar="FILE", help="the mapping file (default: the device's shipped mapping)")
     f.add_argument("--rate", type=float, default=60.0, help="frame rate of the control engine (default 60)")
     f.add_argument("--paused", action="store_true", help="start with the capture paused (Space plays)")
+    f.add_argument("--library", default="takes", help="take library folder for recordings (default takes/)")
     f.add_argument("--mode", choices=("surface", "wire"), default="surface", help=argparse.SUPPRESS)
     f.add_argument("--markers", action="store_true", help=argparse.SUPPRESS)
     f.set_defaults(func=cmd_perform)
@@ -553,6 +818,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--format", help="output format when the extension does not say")
     s.set_defaults(func=cmd_synth)
+    _add_take_commands(sub)
+    from .export import add_export_command
+
+    add_export_command(sub)
     return p
 
 

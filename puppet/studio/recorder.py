@@ -39,6 +39,7 @@ class StudioRecorder:
     _events: list = field(default_factory=list)
     _t: float = 0.0
     _sink: object | None = None
+    slate: str = ""
 
     @property
     def take(self) -> Take | None:
@@ -76,6 +77,7 @@ class StudioRecorder:
                 self.state = "recording"
                 if self.sink_factory is not None:
                     self._sink = self.sink_factory(dict(self.metadata))
+                    self.slate = str(getattr(self._sink, "metadata", {}).get("slate", "")) or self.slate
                 return True
             return False
         if self.state != "recording":
@@ -102,6 +104,8 @@ class StudioRecorder:
         if not self._frames:
             return None
         meta = dict(self.metadata)
+        if self.slate:
+            meta["slate"] = self.slate
         if "rate" not in meta and len(self._times) > 1:
             meta["rate"] = float((len(self._times) - 1) / max(self._times[-1] - self._times[0], 1e-9))
         new = Take(np.array(self._times), np.stack(self._frames), list(self._events), meta)

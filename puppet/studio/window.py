@@ -63,6 +63,7 @@ class StudioWindow:
         vsync: bool = True,
         offscreen: bool = False,
         rig=None,
+        library: str | Path | None = None,
     ) -> None:
         import moderngl
         import pygame
@@ -116,12 +117,24 @@ class StudioWindow:
             scores = np.zeros((1, model.k), dtype=np.float32)
         self.state = StudioState(model, Playback(np.asarray(scores, dtype=np.float32), rate))
         self.rig = rig  # a puppet.live.LiveRig: devices, their mapping and the engine
+        from ..takes import take_metadata
         from .recorder import StudioRecorder
 
-        meta = {"model_sha256": model.hash(), "source": model.metadata.get("source")}
         if rig is not None:
-            meta.update(mapping=rig.mapping.source, devices=list(rig.specs), rate=rig.engine.rate)
+            meta = take_metadata(
+                model, rig.mapping, rig.specs, rig.engine.rate, device_names=[d.name for d in rig.devices]
+            )
+        else:
+            meta = {"model_sha256": model.hash(), "k": model.k}
+        meta["source"] = model.metadata.get("source")
         self.recorder = StudioRecorder(model.k, meta)
+        self.library = None
+        if library is not None:
+            # every recording goes to a crash-safe journal in the take library as it is made
+            from ..takes import TakeLibrary
+
+            self.library = TakeLibrary(library)
+            self.recorder.sink_factory = lambda m: self.library.create(m, model.k)
         self.capture_playback = self.state.playback
         self.left = FaceRenderer(self.ctx, model, levels=levels)
         self.right = FaceRenderer(self.ctx, self.editor.to_model(), levels=levels)
@@ -367,7 +380,20 @@ class StudioWindow:
             take = rec.toggle()
             if take is not None:
                 self._show_take(keep_time=False)
-                self.say(f"take: {take.n_frames} frames, {take.duration:.2f} s ({len(rec.stack.layers)} passes)")
+                saved = ""
+                if self.library is not None and rec.stack.layers:
+                    # the take with every pass applied, as a take of its own beside the passes' journals
+                    from ..journal import write_take
+
+                    slate = self.library.next_slate()
+                    take.metadata["slate"] = slate
+                    write_take(take, self.library.path_for(slate))
+                    saved = f", saved as {slate}"
+                elif self.library is not None:
+                    saved = f", saved as {take.slate}"
+                self.say(
+                    f"take: {take.n_frames} frames, {take.duration:.2f} s, {len(rec.stack.layers)} passes{saved}"
+                )
 
     def _show_take(self, keep_time: bool) -> None:
         """Play the recorded take (all passes applied) instead of the capture."""

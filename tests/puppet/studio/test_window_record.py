@@ -56,7 +56,7 @@ def test_record_a_take_then_overdub_and_undo(win):
     assert win.recorder.state == "idle" and take is not None
     assert 59 <= take.n_frames <= 62
     assert take.metadata["model_sha256"] == win.model.hash()
-    assert take.metadata["mapping"].endswith("sim_default.toml")
+    assert take.metadata["mapping"]["path"].endswith("sim_default.toml")
     assert win.state.playback.n_frames == take.n_frames  # the window now plays the take
     first = take.coeffs.copy()
 
