@@ -98,3 +98,31 @@ def test_clicking_the_timeline_scrubs(win):
                   pg.event.Event(pg.MOUSEBUTTONUP, pos=(int(x), int(t.y + 5)), button=1)])  # fmt: skip
     n = win.state.playback.n_frames
     assert abs(win.state.playback.frame - n / 2) <= 2
+
+
+def test_recordings_go_to_the_take_library_as_they_are_made(xvfb, tmp_path):
+    from puppet.journal import load_take, read_journal
+    from puppet.session import load_session
+    from puppet.studio.window import StudioWindow
+    from puppet.takes import TakeLibrary
+
+    ses = load_session()
+    w = StudioWindow(ses.model, ses.new_face, ses.scores, ses.rate, vsync=False, library=tmp_path / "takes")
+    try:
+        pg = w.pygame
+        w.state.toggle_play()
+        w.snapshot(key(w, pg.K_r))
+        frames(w, 46)
+        frames(w, 30)
+        lib = TakeLibrary(tmp_path / "takes")
+        [info] = lib.list()
+        assert info.state == "recording"  # the journal is open and being written while recording
+        w.snapshot(key(w, pg.K_r))
+        [info] = lib.list()
+        assert info.state == "complete"
+        saved = load_take(info.path)
+        take, complete, _ = read_journal(info.path)
+        assert complete and saved.coeffs.tobytes() == w.recorder.take.coeffs.tobytes()
+        assert saved.metadata["model_sha256"] == ses.model.hash() and saved.slate == info.slate
+    finally:
+        w.close()
