@@ -105,9 +105,29 @@ def env_api() -> str | None:
     return api_name(api, "MIDO_BACKEND API") if api else None
 
 
+@contextlib.contextmanager
+def _quiet_native():
+    """Silence what ALSA and JACK print straight to file descriptor 2 when their server or driver is missing
+    (our own DeviceError says it in one line instead)."""
+    try:
+        saved = os.dup(2)
+        null = os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        yield
+        return
+    os.dup2(null, 2)
+    os.close(null)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def _new_probe(api: str) -> rtmidi.MidiIn:
     try:
-        return rtmidi.MidiIn(getattr(rtmidi, f"API_{APIS[api]}"), name="facepuppet-probe")
+        with _quiet_native():
+            return rtmidi.MidiIn(getattr(rtmidi, f"API_{APIS[api]}"), name="facepuppet-probe")
     except Exception as exc:  # rtmidi.SystemError: the API's server or driver is not there
         raise DeviceError(f"MIDI through {API_LABELS[api]} is unavailable here: {exc}") from None
 
