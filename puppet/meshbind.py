@@ -196,13 +196,20 @@ def mesh_model(model: FaceModel, binding: MeshBinding) -> FaceModel:
     except KeyError as exc:
         raise ValueError(f"the model lacks bound marker {exc.args[0]!r}") from None
     comps = model.components.reshape(model.k, m, 3)[:, order]
-    mapped = np.einsum("vm,kmj,jl->kvl", binding.weights, comps, binding.frame)
+    mapped = np.einsum("vm,kmj,jl->kvl", binding.weights, comps, binding.frame, optimize=True)
     meta = copy.deepcopy(model.metadata)
     meta["kind"] = "mesh"
+    marks = model.mean.reshape(m, 3)[order]
+    scale, rot, shift = similarity_from_pairs(
+        dict(zip(binding.names, binding.vertices[binding.bound], strict=True)), marks, binding.names
+    )
     meta["mesh"] = {
         "n_vertices": int(len(binding.vertices)),
         "bound": binding.bound.tolist(),
         "markers": binding.names,
+        "faces": np.asarray(binding.faces, dtype=np.int64).reshape(-1, 3).tolist(),
+        # the similarity p -> s R p + t that best takes the mesh onto the model's neutral markers (for display)
+        "to_markers": {"scale": scale, "rotation": rot.tolist(), "shift": shift.tolist()},
     }
     meta["derived_from"] = meta.get("derived_from") or {"source": meta.get("source"), "model_sha256": model.hash()}
     meta.pop("names", None)

@@ -25,8 +25,24 @@ class Session:
     source: str
 
 
+def is_mesh_face(face: FaceModel) -> bool:
+    """Whether a face is a bound mesh's (:func:`puppet.meshbind.mesh_model`): its points are mesh vertices."""
+    return (face.metadata or {}).get("kind") == "mesh"
+
+
 def _matches(a: FaceModel, b: FaceModel) -> bool:
-    return a.k == b.k and a.names == b.names
+    """Whether face ``a`` plays from model ``b``'s coefficients: the same k and markers, or for a mesh face the
+    same k and made from ``b`` (its ``derived_from`` hash is ``b``'s, or the one ``b`` itself derives from)."""
+    if a.k != b.k:
+        return False
+    if is_mesh_face(a):
+        made_from = (a.metadata.get("derived_from") or {}).get("model_sha256")
+        own = (b.metadata.get("derived_from") or {}).get("model_sha256")
+        return made_from is not None and made_from in (b.hash(), own)
+    return a.names == b.names
+
+
+face_matches = _matches
 
 
 def load_session(
@@ -61,6 +77,11 @@ def load_session(
         rate = cap.rate
     if face:
         new = FaceModel.load(face)
+        if is_mesh_face(new) and not _matches(new, fm):
+            raise ValueError(
+                f"{face}: this mesh face was made from another model (or has {new.k} components, not {fm.k}); "
+                "bind it again from this one: facepuppet retarget --target MESH -o FACE.npz"
+            )
         if not _matches(new, fm):
             raise ValueError(
                 f"{face}: the new face has {new.k} components over {len(new.names)} markers, but the captured "

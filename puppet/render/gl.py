@@ -359,6 +359,14 @@ def paint_map(
     a specular mask, and ``(x0, y0, width_mm, height_mm)`` placing it. Drawn once, sampled with mipmaps.
     ``skin`` is the sRGB skin colour (a face file may carry one as ``metadata["skin"]``: the fox's fur)."""
     rest = (mesh.S @ mesh.mean) if mesh.n_vertices else mesh.mean
+    if mesh.is_mesh_face:  # a bound mesh has no layout regions to paint: plain skin over its whole extent
+        tone = np.array(_SKIN if skin is None else skin, dtype=np.float64)[:3]
+        rgba = np.empty((2, 2, 4), dtype=np.uint8)
+        rgba[..., :3] = np.round(np.clip(tone, 0, 1) * 255)
+        rgba[..., 3] = 102  # the plain skin's specular mask, 1 / 2.5
+        lo, hi = rest.min(axis=0), rest.max(axis=0)
+        span = float(max(np.abs(lo[0]), np.abs(hi[0]), 1e-6))
+        return rgba, (0.0, float(lo[1]), span, float(max(hi[1] - lo[1], 1e-6)))
     x1 = float(np.abs(rest[:, 0]).max()) + 2.0
     y0, y1 = float(rest[:, 1].min()) - 2.0, float(rest[:, 1].max()) + 2.0
     w = max(int(np.ceil(x1 / mm_per_texel)), 2)
@@ -667,14 +675,14 @@ class FaceRenderer:
         self._wire_tex, self._wire_width = self._texture(self._wire_texels())
         n_surf = mesh.n_vertices if len(mesh.triangles) else 0
         self._surface_vbo = self._buffer(reserve=max(n_surf, 1) * 24)
-        self._wire_vbo = self._buffer(reserve=mesh.n_markers * 12)
+        self._wire_vbo = self._buffer(reserve=mesh.n_wire * 12)
         self._paint_buf = self._buffer(self._paint())
-        colors = np.tile(np.array(_MARKER_COLOR, np.float32), (mesh.n_markers, 1))
+        colors = np.tile(np.array(_MARKER_COLOR, np.float32), (mesh.n_wire, 1))
         for region in mesh.layout.regions:
             if region in _REGION_COLORS:
                 colors[mesh.region(region)] = _REGION_COLORS[region]
         colors_buf = self._buffer(colors)
-        link_colors_buf = self._buffer(np.tile(np.array(_LINK_COLOR, np.float32), (mesh.n_markers, 1)))
+        link_colors_buf = self._buffer(np.tile(np.array(_LINK_COLOR, np.float32), (mesh.n_wire, 1)))
         tri_buf = self._buffer(mesh.triangles.astype(np.int32))
         link_buf = self._buffer(mesh.links.astype(np.int32))
         self._blend_surface_vao = ctx.vertex_array(self._blend_surface, [])
@@ -734,7 +742,8 @@ class FaceRenderer:
     def update_face(self, model: FaceModel) -> None:
         """Take an edited model: the same markers re-upload the bases in place, new markers rebuild the mesh."""
         _activate(self.ctx)
-        if list(model.names) == self.mesh.names and model.k == self.mesh.k:
+        mesh_face = (model.metadata or {}).get("kind") == "mesh" or self.mesh.is_mesh_face
+        if list(model.names) == self.mesh.names and model.k == self.mesh.k and not mesh_face:
             self.model = model
             self.mesh.set_model(model)
             if self._n_surface:
@@ -766,7 +775,7 @@ class FaceRenderer:
             prog, vao, vbo, n = self._blend_surface, self._blend_surface_vao, self._surface_vbo, self._n_surface
             tex, width = self._surface_tex, self._surface_width
         else:
-            prog, vao, vbo, n = self._blend_wire, self._blend_wire_vao, self._wire_vbo, self.mesh.n_markers
+            prog, vao, vbo, n = self._blend_wire, self._blend_wire_vao, self._wire_vbo, self.mesh.n_wire
             tex, width = self._wire_tex, self._wire_width
         if n:
             tex.use(0)
@@ -858,16 +867,18 @@ class FaceRenderer:
         self._line_prog["u_tint"].value = (1.0, 1.0, 1.0, 0.55) if overlay else (1.0, 1.0, 1.0, 0.9)
         if self._n_link_indices:
             self._line_vao.render(moderngl.LINES, vertices=self._n_link_indices)
-        self._point_vao.render(moderngl.POINTS, vertices=self.mesh.n_markers)
+        if self.mesh.n_wire:
+            self._point_vao.render(moderngl.POINTS, vertices=self.mesh.n_wire)
         ctx.disable(moderngl.BLEND)
 
     # -------------------------------------------------------------------------------------------- read-back
     def gpu_reconstruct(self, coeffs: np.ndarray | Sequence[float]) -> np.ndarray:
         """(M, 3) markers for ``coeffs`` as the GPU blends them for drawing: the blend pass's transform-feedback
-        buffer read back (model marker order). It must equal ``FaceModel.reconstruct``."""
+        buffer read back (model marker order; a mesh face's bound vertices). It must equal
+        ``FaceModel.reconstruct``."""
         _activate(self.ctx)
         self._blend(coeffs, "wire")
-        n = self.mesh.n_markers
+        n = self.mesh.n_wire
         return np.frombuffer(self._wire_vbo.read(size=n * 12), dtype=np.float32).reshape(n, 3).copy()
 
     def gpu_surface(self, coeffs: np.ndarray | Sequence[float]) -> tuple[np.ndarray, np.ndarray]:

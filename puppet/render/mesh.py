@@ -260,7 +260,9 @@ def tangent_operators(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.c
     if not len(t):
         z = sp.csr_matrix((n, n))
         return z, z.copy()
-    edges = edge_table(t, n)[0]
+    pairs = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    edges = np.unique(pairs, axis=0)  # no manifold check: a scanned or modelled head may have odd edges
     normals = vertex_normals(v, t)
     # a tangent frame per vertex: e1 from the axis least aligned with the normal, e2 = n x e1
     axis = np.eye(3)[np.argmin(np.abs(normals), axis=1)]
@@ -342,6 +344,59 @@ class FaceMesh:
     S_loop: sp.csr_matrix | None = None
     interpolate: bool = True
     where: dict[str, int] = field(default_factory=dict)
+    marker_vertices: np.ndarray | None = None
+    display: tuple[float, np.ndarray, np.ndarray] | None = None
+
+    @property
+    def is_mesh_face(self) -> bool:
+        """Whether this is a bound mesh's own surface (:func:`puppet.meshbind.mesh_model`), not the markers'."""
+        return self.marker_vertices is not None
+
+    @classmethod
+    def _from_mesh_face(cls, model: FaceModel) -> FaceMesh:
+        """The surface of a mesh face: its own vertices and triangles (``S`` the identity), the bound vertices as
+        its markers, shown in the marker frame and units when the face file carries the alignment."""
+        info = model.metadata.get("mesh") or {}
+        m = model.dim // 3
+        faces = np.asarray(info.get("faces") or np.zeros((0, 3)), dtype=np.int64).reshape(-1, 3)
+        faces = faces[np.all((faces >= 0) & (faces < m), axis=1)]
+        bound = np.asarray(info.get("bound") or [], dtype=np.int64)
+        bound = bound[(bound >= 0) & (bound < m)]
+        marker_names = list(info.get("markers") or [])
+        links: list[tuple[int, int]] = []
+        if len(marker_names) == len(bound):
+            at = {n: i for i, n in enumerate(marker_names)}
+            names = DEFAULT_LAYOUT.names
+            pairs = [(names[a], names[b]) for a, b in DEFAULT_LAYOUT.links]
+            links = [(at[a], at[b]) for a, b in pairs if a in at and b in at]
+        display = None
+        align = info.get("to_markers")
+        if isinstance(align, dict):
+            display = (
+                float(align["scale"]),
+                np.asarray(align["rotation"], dtype=np.float64).reshape(3, 3),
+                np.asarray(align["shift"], dtype=np.float64).reshape(3),
+            )
+        empty = FaceLayout((), np.zeros((0, 3)), (), (), (), (), np.zeros((0, 3), dtype=np.int64))
+        mesh = cls(
+            names=list(model.names),
+            layout=empty,
+            levels=0,
+            mean=np.zeros((m, 3)),
+            basis=np.zeros((0, m, 3)),
+            S=sp.identity(m, format="csr", dtype=np.float64),
+            triangles=faces,
+            links=np.asarray(links, dtype=np.int64).reshape(-1, 2),
+            control_triangles=faces,
+            G_u=sp.csr_matrix((0, 0)),
+            G_v=sp.csr_matrix((0, 0)),
+            interpolate=False,
+            marker_vertices=bound,
+            display=display,
+        )
+        mesh.S_loop = mesh.S
+        mesh.set_model(model)
+        return mesh
 
     @classmethod
     def from_model(
@@ -357,6 +412,8 @@ class FaceMesh:
         ``corners`` names boundary markers that stay sharp (default: the layout's "mouth_corners" region, so
         the lips meet at a point as they do on a face); ``interpolate`` puts the surface through the markers.
         """
+        if (model.metadata or {}).get("kind") == "mesh":
+            return cls._from_mesh_face(model)
         layout = resolve_layout(model, layout)
         m = model.dim // 3
         to_model = _model_marker_map(model, layout)
@@ -408,6 +465,10 @@ class FaceMesh:
         m = len(self.names)
         self.mean = np.asarray(model.mean, dtype=np.float64).reshape(m, 3)
         self.basis = (model.components * model.stddev[:, None]).reshape(model.k, m, 3)
+        if self.display is not None:  # a mesh face shown in the marker frame: p -> s R p + t
+            scale, rot, shift = self.display
+            self.mean = scale * self.mean @ rot.T + shift
+            self.basis = scale * self.basis @ rot.T
         self.G_u, self.G_v = tangent_operators(self.S @ self.mean, self.triangles)
 
     @property
@@ -430,9 +491,17 @@ class FaceMesh:
         rows = np.concatenate([self.basis, self.mean[None]], axis=0)  # (k+1, M, 3)
         return rows.transpose(1, 0, 2).reshape(self.n_markers, -1)
 
+    @property
+    def n_wire(self) -> int:
+        """Number of points the wireframe draws: the markers, or a mesh face's bound vertices."""
+        return self.n_markers if self.marker_vertices is None else len(self.marker_vertices)
+
     def wire_basis(self) -> np.ndarray:
-        """(k + 1, M, 3) float32: the markers' ``s_i e_i`` rows then the mean, as the GPU blends them."""
-        return np.concatenate([self.basis, self.mean[None]], axis=0).astype(np.float32)
+        """(k + 1, n_wire, 3) float32: the markers' ``s_i e_i`` rows then the mean, as the GPU blends them."""
+        rows = np.concatenate([self.basis, self.mean[None]], axis=0)
+        if self.marker_vertices is not None:
+            rows = rows[:, self.marker_vertices]
+        return rows.astype(np.float32)
 
     def surface_basis(self) -> np.ndarray:
         """(k + 1, V_sub, 3) float32: ``S @ (s_i e_i)`` rows then ``S @ mean``, the subdivided basis."""

@@ -110,8 +110,12 @@ class StudioWindow:
             self.ctx = moderngl.create_context(require=330)
             self.size = pygame.display.get_window_size()
             self.target = self.ctx.screen
+        from ..session import is_mesh_face
+
         self.model = model
         self.editor = FaceEditor(new_face if new_face is not None else model)
+        # a bound mesh is drawn as it is and not edited here (its vertices are not the markers)
+        self.mesh_face = new_face if new_face is not None and is_mesh_face(new_face) else None
         self.face_path = Path(face_path)
         if scores is None:
             scores = np.zeros((1, model.k), dtype=np.float32)
@@ -137,7 +141,7 @@ class StudioWindow:
             self.recorder.sink_factory = lambda m: self.library.create(m, model.k)
         self.capture_playback = self.state.playback
         self.left = FaceRenderer(self.ctx, model, levels=levels)
-        self.right = FaceRenderer(self.ctx, self.editor.to_model(), levels=levels)
+        self.right = FaceRenderer(self.ctx, self._right_model(), levels=levels)
         self._revision = self.editor.revision
         lo = np.minimum(*(r.mesh.bounds()[0] for r in (self.left, self.right)))
         hi = np.maximum(*(r.mesh.bounds()[1] for r in (self.left, self.right)))
@@ -161,6 +165,10 @@ class StudioWindow:
         self._fps_n = 0
         self._last = clock()
         self._frame_cameras()
+
+    def _right_model(self) -> FaceModel:
+        """What the right face draws: the mesh face as it is, else the editor's new face."""
+        return self.mesh_face if self.mesh_face is not None else self.editor.to_model()
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -307,6 +315,8 @@ class StudioWindow:
         elif k == pg.K_v:
             for cam in self.cameras.values():
                 cam.reset()
+        elif k == pg.K_e and self.mesh_face is not None:
+            self.say("a mesh face cannot be edited here: rebind it with facepuppet retarget")
         elif k == pg.K_e:
             self.edit_mode = not self.edit_mode
             self.show_markers = self.show_markers or self.edit_mode
@@ -344,6 +354,8 @@ class StudioWindow:
             self.say("punch range cleared")
         elif ctrl and k == pg.K_y:
             self.say("redone" if self.editor.redo() else "nothing to redo")
+        elif ctrl and k == pg.K_s and self.mesh_face is not None:
+            self.say("a mesh face is not edited here: nothing to save")
         elif ctrl and k == pg.K_s:
             self.editor.save(self.face_path)
             self.say(f"new face saved to {self.face_path}")
@@ -410,16 +422,21 @@ class StudioWindow:
     def load_face(self, path: str | Path) -> None:
         """Replace the new face by a face file (an edited face or any model with the same markers)."""
         from ..model import ModelError
+        from ..session import face_matches, is_mesh_face
 
         try:
-            editor = FaceEditor.load(path)
+            face = FaceModel.load(path)
+            editor = FaceEditor(face)
         except (ModelError, OSError, ValueError) as exc:
             self.say(f"cannot load {path}: {exc}")
             return
-        if editor.k != self.model.k or editor.names != self.model.names:
+        if not face_matches(face, self.model):
             self.say(f"{path}: its markers or components do not match the captured face")
             return
         self.editor = editor
+        self.mesh_face = face if is_mesh_face(face) else None
+        if self.mesh_face is not None:
+            self.edit_mode = False
         self._revision = -1
         self.say(f"new face loaded from {path}")
 
@@ -486,7 +503,7 @@ class StudioWindow:
         ctx = self.ctx
         w, h = self.size
         if self.editor.revision != self._revision:
-            self.right.update_face(self.editor.to_model())
+            self.right.update_face(self._right_model())
             self._revision = self.editor.revision
         mode = DRAW_MODES[self.draw_mode]
         draw_as = "wire" if mode == "wire" else "surface"
@@ -581,6 +598,8 @@ class StudioWindow:
         if self.edit_mode:
             what = "mean" if self.edit_component is None else f"PC{self.edit_component + 1}"
             parts.append(f"EDIT {what}")
+        elif self.mesh_face is not None:
+            parts.append(f"mesh face, {self.mesh_face.dim // 3} vertices (no edit)")
         if not st.clamp:
             parts.append("clamp off")
         rec = self.recorder
