@@ -56,11 +56,13 @@ _UNIFORM_TOLERANCE = 1e-3
 # ---------------------------------------------------------------------------------------------------- helpers
 def check_model(take: Take, model: FaceModel) -> None:
     """Raise ValueError when ``take`` was not made with ``model``: a different number of components, or a
-    recorded ``model_sha256`` that is not the model's hash (both named), since the export would be garbage."""
+    recorded ``model_sha256`` that is neither the model's hash nor the hash of the model it was derived from (a
+    new face or a retargeted mesh drives with the same coefficients), since the export would be garbage."""
     if take.k != model.k:
         raise ValueError(f"the take has {take.k} coefficients a frame but the face model has {model.k} components")
     recorded = take.metadata.get("model_sha256")
-    if recorded and str(recorded) != model.hash():
+    made_from = (model.metadata.get("derived_from") or {}).get("model_sha256")
+    if recorded and str(recorded) not in (model.hash(), made_from):
         raise ValueError(
             f"the take was recorded with face model {recorded} but this model is {model.hash()}; "
             "export it with the model it was made with (--model MODEL.npz)"
@@ -518,6 +520,9 @@ def export_take(
     if ext in (".trc", ".c3d"):
         return write_markers(take, path, model, progress=progress)
     if ext == ".glb":
+        if right is not None and right.metadata.get("kind") == "mesh":
+            # a retargeted mesh face: its own surface, driven by the same coefficients
+            return write_glb(take, path, right, levels=levels, progress=progress)
         return write_glb(take, path, model, levels=levels, progress=progress)
     return write_mp4(take, path, model, right, fps, levels, single, progress, size)
 
@@ -543,7 +548,10 @@ def add_export_command(subparsers: argparse._SubParsersAction) -> argparse.Argum
     p.add_argument("take", metavar="TAKE", help="the recorded take to export")
     p.add_argument("--to", required=True, metavar="FILE", help="output file: .csv, .trc, .c3d, .glb or .mp4")
     p.add_argument("--model", metavar="MODEL.npz", help="face model (default: the session's, from the capture)")
-    p.add_argument("--face", metavar="FACE.npz", help="the new face beside it in a video (default: the fox)")
+    p.add_argument(
+        "--face", metavar="FACE.npz",
+        help="the new face beside it in a video (default: the fox); for .glb, a retargeted mesh face to export",
+    )  # fmt: skip
     p.add_argument("--fps", type=float, help="frame rate of a video (default: the take's rate)")
     p.add_argument("--single", action="store_true", help="a video of the captured face alone")
     p.add_argument("--levels", type=int, default=2, help="surface subdivision level for .glb and .mp4 (default 2)")

@@ -17,7 +17,10 @@ from puppet.model import FaceModel
 
 def run(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "puppet.cli", *args], capture_output=True, text=True, env={"COLUMNS": "200", "PATH": ""}
+        [sys.executable, "-m", "puppet.cli", *args],
+        capture_output=True,
+        text=True,
+        env={"COLUMNS": "200", "PATH": ""},
     )
 
 
@@ -31,7 +34,9 @@ def model_file(tmp_path_factory):
 
 
 def _write_obj(path, verts: np.ndarray, faces: np.ndarray) -> None:
-    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in verts] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in verts] + [
+        f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces
+    ]
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 

@@ -332,3 +332,26 @@ def test_export_command_errors_are_one_clear_line(export_cli, model, take, tmp_p
         export_cli(str(src), "--to", str(tmp_path / "out.obj"))
     with pytest.raises(CLIError, match="no such take"):
         export_cli(str(tmp_path / "missing.take"), "--to", str(tmp_path / "out.csv"))
+
+
+def test_a_retargeted_mesh_face_exports_as_its_own_mesh(model, tmp_path):
+    from puppet.meshbind import bind_markers, mesh_model
+    from puppet.render.mesh import FaceMesh
+
+    surf = FaceMesh.from_model(model, levels=2)
+    verts = surf.S @ surf.mean
+    corr = {n: i for i, n in enumerate(model.names)}
+    face = mesh_model(model, bind_markers(verts, surf.triangles, model.mean.reshape(-1, 3), corr, model.names))
+    times = np.arange(20) / 10.0
+    coeffs = np.zeros((20, model.k), np.float32)
+    coeffs[:, 0] = np.sin(times)
+    take = Take(times, coeffs, metadata={"rate": 10.0, "model_sha256": model.hash()})
+    out = export_take(take, tmp_path / "mesh.glb", model, right=face, progress=False)
+    import pygltflib
+
+    gltf = pygltflib.GLTF2().load(str(out))
+    prim = gltf.meshes[0].primitives[0]
+    assert gltf.accessors[prim.attributes.POSITION].count == len(verts)
+    assert len(prim.targets) == model.k
+    proc = subprocess.run([*_validator(), str(out)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and json.loads(proc.stdout)["issues"]["numErrors"] == 0
