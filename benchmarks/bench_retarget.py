@@ -38,6 +38,7 @@ def main() -> int:
     p.add_argument("--mesh", type=Path, default=ICT, help="the mesh (default: the ICT-FaceKit generic head)")
     p.add_argument("-k", type=int, default=20, help="components (default 20)")
     p.add_argument("--frames", type=int, default=200, help="frames per timing (default 200)")
+    p.add_argument("--save", type=Path, metavar="DIR", help="also write model.npz and face.npz there (for bench_window)")
     args = p.parse_args()
     con = Console()
     if not args.mesh.is_file():
@@ -52,6 +53,10 @@ def main() -> int:
     t0 = time.perf_counter()
     face = meshbind.mesh_model(model, binding)
     t_model = time.perf_counter() - t0
+    if args.save:
+        args.save.mkdir(parents=True, exist_ok=True)
+        model.save(args.save / "model.npz")
+        face.save(args.save / "face.npz")
     rng = np.random.default_rng(0)
     coeffs = rng.normal(0.0, 1.0, (args.frames, model.k)).astype(np.float32)
     face.reconstruct(coeffs[0])

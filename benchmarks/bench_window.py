@@ -1,6 +1,6 @@
 """Frame rate of the real studio window under Xvfb, playing the default capture at 1280x720.
 
-Run from the repository root: ``python benchmarks/bench_window.py [--frames N] [--levels L]``. It starts its own
+Run from the repository root: ``python benchmarks/bench_window.py [--frames N] [--levels L] [--model M --face F]``. It starts its own
 Xvfb (or uses $DISPLAY when set), opens the window exactly as ``facepuppet perform`` does, plays the capture and
 reports frames per second and the CPU time per frame, against an empty frame (clear and swap only) measured in
 the same run as the reference.
@@ -59,6 +59,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--levels", type=int, default=3)
     ap.add_argument("--size", default="1280x720")
+    ap.add_argument("--model", help="face model .npz (default: fitted from the embedded capture)")
+    ap.add_argument("--face", help="the right-hand face .npz, e.g. a mesh face from bench_retarget.py --save")
     args = ap.parse_args()
     xvfb = start_xvfb(args.size)
     try:
@@ -68,7 +70,7 @@ def main() -> None:
         from puppet.session import load_session
         from puppet.studio.window import StudioWindow
 
-        ses = load_session()
+        ses = load_session(model=args.model, face=args.face)
         size = tuple(int(v) for v in args.size.split("x"))
         win = StudioWindow(
             ses.model, ses.new_face, ses.scores, ses.rate, size=size, levels=args.levels, vsync=False
@@ -80,7 +82,8 @@ def main() -> None:
         win.show_markers = True
         fps_m, cpu_m = measure(win, args.frames)
         win.close()
-        table = Table(title=f"studio window under Xvfb, {args.size}, {renderer}, subdivision level {args.levels}")
+        right = f", right face {args.face}" if args.face else ""
+        table = Table(title=f"studio window under Xvfb, {args.size}, {renderer}, level {args.levels}{right}")
         for col in ("frame", "fps", "CPU ms / frame", "fps / empty frame's"):
             table.add_column(col, justify="right")
         table.add_row("empty (clear + swap): reference", f"{ref_fps:.1f}", f"{ref_cpu:.2f}", "1.00")
