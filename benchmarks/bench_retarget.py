@@ -38,7 +38,7 @@ def main() -> int:
     p.add_argument("--mesh", type=Path, default=ICT, help="the mesh (default: the ICT-FaceKit generic head)")
     p.add_argument("-k", type=int, default=20, help="components (default 20)")
     p.add_argument("--frames", type=int, default=200, help="frames per timing (default 200)")
-    p.add_argument("--save", type=Path, metavar="DIR", help="also write model.npz and face.npz there (for bench_window)")
+    p.add_argument("--save", type=Path, metavar="DIR", help="also write model.npz and face.npz (for bench_window)")
     args = p.parse_args()
     con = Console()
     if not args.mesh.is_file():

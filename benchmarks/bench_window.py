@@ -1,9 +1,9 @@
 """Frame rate of the real studio window under Xvfb, playing the default capture at 1280x720.
 
-Run from the repository root: ``python benchmarks/bench_window.py [--frames N] [--levels L] [--model M --face F]``. It starts its own
-Xvfb (or uses $DISPLAY when set), opens the window exactly as ``facepuppet perform`` does, plays the capture and
-reports frames per second and the CPU time per frame, against an empty frame (clear and swap only) measured in
-the same run as the reference.
+Run from the repository root: ``python benchmarks/bench_window.py [--frames N] [--levels L] [--model M --face F]``.
+It starts its own Xvfb (or uses $DISPLAY when set), opens the window exactly as ``facepuppet perform`` does, plays
+the capture and reports frames per second and the CPU time per frame, against an empty frame (clear and swap only)
+measured in the same run as the reference.
 """
 
 from __future__ import annotations

@@ -24,14 +24,17 @@ def _mesh_face(model: FaceModel, path: Path, landmarks) -> FaceModel:
 
 
 def _change(model: FaceModel, face: FaceModel, moving: int, still: int) -> tuple[float, float]:
-    """Mean pixel change around two vertices between c = 0 and +2.5 sigma on pc1."""
+    """Mean pixel change around two vertices between the most closed and the most open frame of a take: the
+    default capture's own performance, played through the model onto the mesh."""
     from puppet.render.offscreen import OffscreenStudio
+    from puppet.session import load_session
 
+    take = load_session().scores
+    assert take.shape[1] == face.k
+    closed, opened = take[int(np.argmin(take[:, 0]))], take[int(np.argmax(take[:, 0]))]
     with OffscreenStudio((320, 320), left=face, samples=0) as studio:
-        rest = studio.render(np.zeros(face.k)).astype(int)
-        c = np.zeros(face.k)
-        c[0] = 2.5
-        moved = studio.render(c).astype(int)
+        rest = studio.render(model.clamp(closed)).astype(int)
+        moved = studio.render(model.clamp(opened)).astype(int)
         px = studio.cameras[0].project(studio.left.mesh.mean[[moving, still]], studio.viewports()[0])
     out = []
     for x, y in np.round(px).astype(int):
