@@ -9,6 +9,7 @@ fixed, so replaying a timestamped event log gives bit-identical coefficients. No
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -17,28 +18,35 @@ import numpy as np
 from .mapping import Mapping, MappingState
 from .model import FaceModel
 
+LATENCY_FRAMES = 20_000
+"""Latency figures cover the most recent frames only, so a long session's memory stays bounded."""
+
 STATUS = "__status__"  # the control name devices use for connect/disconnect events (devices.base.STATUS)
 MAX_RATE = 240.0
 
 
 @dataclass
 class FrameStats:
-    """Per-frame figures: how many events a frame used and how late they were (event time to frame time)."""
+    """Per-frame figures: how many events a frame used and how late they were (event time to frame time), the
+    latencies over the most recent :data:`LATENCY_FRAMES` frames."""
 
-    chunks: list[np.ndarray] = field(default_factory=list)
+    chunks: deque = field(default_factory=lambda: deque(maxlen=LATENCY_FRAMES))
     events: int = 0
     frames: int = 0
     late_frames: int = 0
 
     def add(self, ran: float, stamps: list[float]) -> None:
-        """Record the latencies of one frame's events (the time it ran minus each event's time)."""
-        self.chunks.append(np.maximum(ran - np.asarray(stamps), 0.0))
+        """Record one frame's events: the time it ran and each event's time (latencies are worked out when
+        asked for, off the frame loop)."""
+        self.chunks.append((ran, stamps))
         self.events += len(stamps)
 
     @property
     def latencies(self) -> np.ndarray:
-        """Every event's latency in seconds, in arrival order."""
-        return np.concatenate(self.chunks) if self.chunks else np.zeros(0)
+        """Every event's latency in seconds (the time its frame ran minus its own), in arrival order."""
+        if not self.chunks:
+            return np.zeros(0)
+        return np.concatenate([np.maximum(ran - np.asarray(st), 0.0) for ran, st in self.chunks])
 
     def summary(self) -> dict[str, float]:
         """Median, p99 and max latency in milliseconds, and the counts."""
@@ -107,7 +115,7 @@ class Engine:
         if events:
             self.stats.add(ran, [ev.t for ev in events])
         mapped = self.state.evaluate(self.period)
-        c = np.where(self.driven, mapped, self.base)
+        c = np.where(self.driven, mapped, self.base) if self.base.any() else mapped
         if self.clamp:
             c = self.model.clamp(c)
         self.coefficients = c.astype(np.float32)

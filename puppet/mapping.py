@@ -411,7 +411,7 @@ class MappingState:
         for c, (e, j) in enumerate(chans):
             self.keys.setdefault((e.device, e.controls[j]), []).append(c)
         self._routes: dict[tuple[str, str], list[int]] = {}
-        self._plain: dict[tuple[str, str], tuple[list[int], list[int]]] = {}
+        self._plain: dict[tuple[str, str], object] = {}
         self._by_control: dict[str, list[tuple[str | None, int]]] = {}
         for (dev, ctl), idxs in self.keys.items():
             for c in idxs:
@@ -501,25 +501,41 @@ class MappingState:
             self._routes[key] = hit
         return hit
 
+    def _route(self, key: tuple[str, str]):
+        """How a control reaches the channels: one plain channel (an int, the common case), none (-1), or a
+        (plain channels, button channels) pair."""
+        chans = self.channels(*key)
+        cont = [c for c in chans if not self.is_button[c]]
+        buttons = [c for c in chans if self.is_button[c]]
+        if not buttons and len(cont) == 1:
+            return cont[0]
+        if not chans:
+            return -1
+        return (cont, buttons)
+
     def feed_latest(self, latest: dict[tuple[str, str], float]) -> None:
         """Apply the latest value of each continuous control at once (what a frame does with its events)."""
-        idx: list[int] = []
-        vals: list[float] = []
         plain = self._plain
-        for key, v in latest.items():
-            route = plain.get(key)
-            if route is None:
-                chans = self.channels(*key)
-                route = plain[key] = (
-                    [c for c in chans if not self.is_button[c]],
-                    [c for c in chans if self.is_button[c]],
-                )
-            cont, buttons = route
-            if cont:
-                idx.extend(cont)
-                vals.extend([v] * len(cont))
-            if buttons:
-                self.feed(key[0], key[1], v)
+        try:
+            routes = [plain[key] for key in latest]
+        except KeyError:
+            for key in latest:
+                if key not in plain:
+                    plain[key] = self._route(key)
+            routes = [plain[key] for key in latest]
+        values = list(latest.values())
+        idx = [r for r in routes if type(r) is int and r >= 0]
+        if len(idx) == len(routes):
+            vals = values
+        else:
+            vals = [v for r, v in zip(routes, values, strict=True) if type(r) is int and r >= 0]
+            for key, r, v in zip(latest, routes, values, strict=True):
+                if type(r) is tuple:
+                    cont, buttons = r
+                    idx.extend(cont)
+                    vals.extend([v] * len(cont))
+                    if buttons:
+                        self.feed(key[0], key[1], v)
         if idx:
             self.raw[idx] = vals
             self.touched[idx] = self.frame + 1
@@ -567,7 +583,8 @@ class MappingState:
         self.frame += 1
         raw = self.raw
         seen = raw == raw  # not NaN
-        u = (np.where(seen, raw, self.in_lo) - self.in_lo) * self._scale
+        all_seen = bool(seen.all())
+        u = ((raw if all_seen else np.where(seen, raw, self.in_lo)) - self.in_lo) * self._scale
         np.maximum(u, 0.0, out=u)
         np.minimum(u, 1.0, out=u)
         # position about the rest point: the centre for a bipolar input, the low end otherwise
@@ -621,14 +638,17 @@ class MappingState:
                 self._dt, self._tdt = dt, 2.0 * np.pi * dt
                 self._a_d = 1.0 / (1.0 + 1.0 / (self._tdt * self.d_cutoff))
             x_prev = np.where(self.x_prev == self.x_prev, self.x_prev, out)
-            dx = (out - x_prev) * (1.0 / dt)
-            edx = self.dx_prev + self._a_d * (dx - self.dx_prev)
-            a = 1.0 / (1.0 + 1.0 / (self._tdt * (self.min_cutoff + self.beta * np.abs(edx))))
-            filt = x_prev + a * (out - x_prev)
+            step = out - x_prev
+            edx = self.dx_prev + self._a_d * (step * (1.0 / dt) - self.dx_prev)
+            tc = self._tdt * (self.min_cutoff + self.beta * np.abs(edx))
+            filt = x_prev + (tc / (tc + 1.0)) * step
             upd = self.has_filter & seen
-            self.x_prev = np.where(upd, filt, self.x_prev)
-            self.dx_prev = np.where(upd, edx, self.dx_prev)
-            out = np.where(upd, filt, out)
+            if upd.all():  # every channel smoothed and seen: no masking needed
+                self.x_prev, self.dx_prev, out = filt, edx, filt
+            else:
+                self.x_prev = np.where(upd, filt, self.x_prev)
+                self.dx_prev = np.where(upd, edx, self.dx_prev)
+                out = np.where(upd, filt, out)
         # soft takeover: a pick-up fader holds the current value until it crosses it
         if not self.picked.all():
             side = np.sign(out - self.held)
@@ -637,7 +657,7 @@ class MappingState:
             self.last_side = np.where(seen, side, self.last_side)
             out = np.where(self.picked, out, self.held)
             seen = seen | ~self.picked
-        contrib = np.where(seen, out, 0.0)
+        contrib = out if all_seen else np.where(seen, out, 0.0)
         self._observed = observed
         return self._combine(contrib, seen)
 
