@@ -18,6 +18,7 @@ import numpy as np
 
 from .capture import Capture
 from .model import FaceModel
+from .session import default_new_face
 from .take import Take
 
 __all__ = [
@@ -109,21 +110,6 @@ def _frames_at(take: Take, fps: float | None) -> tuple[np.ndarray, np.ndarray, f
         return times, take.coeffs, rate
     times, coeffs = sample_take(take, rate)
     return times, coeffs, rate
-
-
-def default_new_face(model: FaceModel) -> FaceModel:
-    """The face shown beside ``model`` when none is given, as the studio chooses it: the shipped fox when it
-    has the model's markers and components, else a copy of the model itself."""
-    from .data import data_path
-
-    fox = data_path("fox_face.npz")
-    if fox.is_file():
-        candidate = FaceModel.load(fox)
-        if candidate.k == model.k and candidate.names == model.names:
-            return candidate
-    return FaceModel(
-        model.mean, model.components, model.stddev, model.explained_variance_ratio, dict(model.metadata)
-    )
 
 
 class _Bar:

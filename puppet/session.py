@@ -45,6 +45,21 @@ def _matches(a: FaceModel, b: FaceModel) -> bool:
 face_matches = _matches
 
 
+def default_new_face(model: FaceModel) -> FaceModel:
+    """The face shown beside ``model`` when none is given: the shipped fox when it fits the model, else a copy
+    of the model itself."""
+    from .data import data_path
+
+    fox = data_path("fox_face.npz")
+    if fox.is_file():
+        candidate = FaceModel.load(fox)
+        if _matches(candidate, model):
+            return candidate
+    return FaceModel(
+        model.mean, model.components, model.stddev, model.explained_variance_ratio, dict(model.metadata)
+    )
+
+
 def load_session(
     capture: str | Path | None = None,
     model: str | Path | None = None,
@@ -55,7 +70,7 @@ def load_session(
     the new face is ``face`` if given, else the shipped fox when it fits the model, else a copy of the model."""
     from .analyze import build_model, scores
     from .clean import clean
-    from .data import data_path, default_capture_path
+    from .data import default_capture_path
     from .formats import read_capture
 
     cap_path = Path(capture) if capture else (None if model else default_capture_path())
@@ -88,14 +103,7 @@ def load_session(
                 f"face has {fm.k} over {len(fm.names)}; make it from this model (facepuppet perform, E to edit)"
             )
     else:
-        new = None
-        fox = data_path("fox_face.npz")
-        if fox.is_file():
-            candidate = FaceModel.load(fox)
-            if _matches(candidate, fm):
-                new = candidate
-        if new is None:
-            new = FaceModel(fm.mean, fm.components, fm.stddev, fm.explained_variance_ratio, dict(fm.metadata))
+        new = default_new_face(fm)
     source = str(cap_path.name if cap_path else Path(model).name)
     return Session(fm, new, np.asarray(sc, dtype=np.float32), rate, source)
 
