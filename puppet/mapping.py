@@ -406,16 +406,11 @@ class MappingState:
         chans: list[tuple[Entry, int]] = [(e, j) for e in mapping.entries for j in range(len(e.controls))]
         n = len(chans)
         self.n = n
-        self.entry_of = [e for e, _ in chans]
-        self.keys: dict[tuple[str | None, str], list[int]] = {}
-        for c, (e, j) in enumerate(chans):
-            self.keys.setdefault((e.device, e.controls[j]), []).append(c)
         self._routes: dict[tuple[str, str], list[int]] = {}
         self._plain: dict[tuple[str, str], object] = {}
-        self._by_control: dict[str, list[tuple[str | None, int]]] = {}
-        for (dev, ctl), idxs in self.keys.items():
-            for c in idxs:
-                self._by_control.setdefault(ctl, []).append((dev, c))
+        self._by_control: dict[str, list[tuple[str | None, int]]] = {}  # control -> (device filter, channel)
+        for c, (e, j) in enumerate(chans):
+            self._by_control.setdefault(e.controls[j], []).append((e.device, c))
         f = np.float64
         self.in_lo = np.array([e.input[0] for e, _ in chans], f)
         self.in_hi = np.array([e.input[1] for e, _ in chans], f)
@@ -682,7 +677,3 @@ class MappingState:
         idx = np.argmax(score, axis=0)
         has = np.isfinite(score[idx, np.arange(self.k)])
         return np.where(has, per[idx, np.arange(self.k)], 0.0)
-
-    def held_values(self) -> np.ndarray:
-        """What each channel outputs now if it is a pick-up channel that has not yet been picked up."""
-        return self.held.copy()
