@@ -21,15 +21,15 @@ from rich.console import Console
 from rich.table import Table
 
 try:
-    import puppet.export as export
+    import puppet.export.exports as export
 except ImportError:  # a checkout that was not installed with ``pip install -e .``
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    import puppet.export as export
+    import puppet.export.exports as export
 
-from puppet.analyze import build_model  # noqa: E402
-from puppet.data import default_capture_path  # noqa: E402
-from puppet.formats import read_capture  # noqa: E402
-from puppet.take import Take  # noqa: E402
+from puppet.capture.formats import read_capture  # noqa: E402
+from puppet.face.fit import build_model  # noqa: E402
+from puppet.resources import default_capture_path  # noqa: E402
+from puppet.takes.take import Take  # noqa: E402
 
 
 def make_take(k: int, minutes: float, rate: float, seed: int = 0) -> Take:

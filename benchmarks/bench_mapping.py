@@ -16,9 +16,9 @@ from rich.console import Console
 from rich.table import Table
 
 from devices.base import ControlEvent
-from puppet.engine import Engine
-from puppet.mapping import parse_mapping
-from puppet.model import FaceModel
+from puppet.face.model import FaceModel
+from puppet.live.engine import Engine
+from puppet.live.mapping import parse_mapping
 
 
 def mapping_text(n: int, k: int) -> str:

@@ -28,10 +28,10 @@ from rich.table import Table
 from threadpoolctl import ThreadpoolController, threadpool_info, threadpool_limits
 
 try:
-    import puppet.model as pm
+    import puppet.face.model as pm
 except ImportError:  # a checkout that was not installed with ``pip install -e .``
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    import puppet.model as pm
+    import puppet.face.model as pm
 
 K = 20
 """Components fitted and reconstructed throughout, as in the frame loop."""

@@ -27,12 +27,12 @@ from rich.table import Table
 
 from devices.base import ControlEvent
 from devices.sim import load_script
-from puppet.engine import Engine
-from puppet.journal import JournalWriter, read_journal
-from puppet.live import LiveRig
-from puppet.mapping import load_mapping
-from puppet.session import load_session
-from puppet.takes import record, take_metadata
+from puppet.live.engine import Engine
+from puppet.live.mapping import load_mapping
+from puppet.live.rig import LiveRig
+from puppet.live.stage import load_session
+from puppet.takes.journal import JournalWriter, read_journal
+from puppet.takes.library import record, take_metadata
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "mappings" / "sim_demo.toml"

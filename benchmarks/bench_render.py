@@ -27,10 +27,10 @@ except ImportError:  # a checkout that was not installed with ``pip install -e .
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     import puppet.render.offscreen as off
 
-from puppet.analyze import build_model  # noqa: E402
-from puppet.data import default_capture_path  # noqa: E402
-from puppet.formats import read_capture  # noqa: E402
+from puppet.capture.formats import read_capture  # noqa: E402
+from puppet.face.fit import build_model  # noqa: E402
 from puppet.render.mesh import levels_for_vertices, subdivided_counts  # noqa: E402
+from puppet.resources import default_capture_path  # noqa: E402
 
 TARGET_VERTICES = 50_000
 """The "large face" of the benchmark: the subdivision level whose vertex count is closest to this."""

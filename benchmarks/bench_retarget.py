@@ -19,14 +19,14 @@ from rich.table import Table
 
 ROOT = Path(__file__).resolve().parents[1]
 try:
-    import puppet.meshbind as meshbind
+    import puppet.face.meshbind as meshbind
 except ImportError:  # a checkout that was not installed with ``pip install -e .``
     sys.path.insert(0, str(ROOT))
-    import puppet.meshbind as meshbind
+    import puppet.face.meshbind as meshbind
 
-from puppet.analyze import build_model  # noqa: E402
-from puppet.data import default_capture_path  # noqa: E402
-from puppet.formats import read_capture  # noqa: E402
+from puppet.capture.formats import read_capture  # noqa: E402
+from puppet.face.fit import build_model  # noqa: E402
+from puppet.resources import default_capture_path  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "tests" / "puppet"))
 from test_meshbind import ICT, ict_landmarks  # noqa: E402

@@ -67,7 +67,7 @@ def main() -> None:
         from rich.console import Console
         from rich.table import Table
 
-        from puppet.session import load_session
+        from puppet.live.stage import load_session
         from puppet.studio.window import StudioWindow
 
         ses = load_session(model=args.model, face=args.face)

@@ -24,6 +24,7 @@ import functools
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -38,7 +39,7 @@ HAT_DIRECTIONS: tuple[tuple[int, int], ...] = (
 )  # fmt: skip
 """(x, y) of hat positions 0-7: north, north-east, ... clockwise; y is positive down."""
 
-PROFILE_DIR = Path(__file__).parent / "profiles" / "hid"
+PROFILE_DIR = Path(str(files("devices").joinpath("profiles", "hid")))
 """Where the built-in profiles live."""
 
 _PROFILE_KEYS = {"name", "description", "source", "confidence", "vendor_id", "product_ids", "reports"}

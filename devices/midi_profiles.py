@@ -30,11 +30,12 @@ import re
 import tomllib
 from dataclasses import dataclass
 from functools import lru_cache
+from importlib.resources import files
 from pathlib import Path
 
 from .base import STATUS, DeviceError
 
-PROFILE_DIR = Path(__file__).resolve().parent / "profiles" / "midi"
+PROFILE_DIR = Path(str(files("devices").joinpath("profiles", "midi")))
 """Where the shipped profiles are; ``profile=ID`` names a file here by its stem."""
 
 RELATIVE_ENCODINGS = ("twos_complement", "binary_offset", "sign_magnitude")

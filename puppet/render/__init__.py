@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .mesh import FaceMesh, levels_for_vertices, subdivision_matrix, vertex_normals
+from puppet.render.mesh import FaceMesh, levels_for_vertices, subdivision_matrix, vertex_normals
 
 __all__ = [
     "Camera",

@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 import moderngl
 import numpy as np
 
-from ..layout import FaceLayout
-from ..model import FaceModel
-from .mesh import FaceMesh
+from puppet.capture.layout import FaceLayout
+from puppet.face.model import FaceModel
+from puppet.render.mesh import FaceMesh
 
 __all__ = ["MAX_COMPONENTS", "MODES", "Camera", "FaceRenderer", "Studio"]
 

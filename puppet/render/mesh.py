@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ..layout import DEFAULT_LAYOUT, FaceLayout, layout_from_json
-from ..model import FaceModel
+from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout, layout_from_json
+from puppet.face.model import FaceModel
 
 __all__ = [
     "FaceMesh",

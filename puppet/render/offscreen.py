@@ -14,9 +14,9 @@ from pathlib import Path
 import moderngl
 import numpy as np
 
-from ..layout import FaceLayout
-from ..model import FaceModel
-from .gl import BACKGROUND_GLSL, DEFAULT_BACKGROUND, MODES, Camera, FaceRenderer, Studio
+from puppet.capture.layout import FaceLayout
+from puppet.face.model import FaceModel
+from puppet.render.gl import BACKGROUND_GLSL, DEFAULT_BACKGROUND, MODES, Camera, FaceRenderer, Studio
 
 __all__ = ["EGL_PACKAGES", "OffscreenStudio", "RenderError", "create_context"]
 

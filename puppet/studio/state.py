@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model import FaceModel
+from puppet.face.model import FaceModel
 
 
 @dataclass

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..edit import FaceEditor
-from ..model import FaceModel
-from .state import Playback, StudioState
-from .ui import KEYS, Layout
+from puppet.face.editor import FaceEditor
+from puppet.face.model import FaceModel
+from puppet.studio.state import Playback, StudioState
+from puppet.studio.ui import KEYS, Layout
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
@@ -68,9 +68,9 @@ class StudioWindow:
         import moderngl
         import pygame
 
-        from ..render.gl import Camera, FaceRenderer
-        from ..render.offscreen import release_egl_thread
-        from .overlay import Overlay
+        from puppet.render.gl import Camera, FaceRenderer
+        from puppet.render.offscreen import release_egl_thread
+        from puppet.studio.overlay import Overlay
 
         pygame.font.init()
         self.pygame = pygame
@@ -79,7 +79,7 @@ class StudioWindow:
         if offscreen:
             # the same window drawn into a framebuffer of a headless (EGL) context: pictures and videos of the
             # studio on a machine with no display
-            from ..render.offscreen import create_context
+            from puppet.render.offscreen import create_context
 
             self.ctx = create_context()
             self.size = (int(size[0]), int(size[1]))
@@ -110,7 +110,7 @@ class StudioWindow:
             self.ctx = moderngl.create_context(require=330)
             self.size = pygame.display.get_window_size()
             self.target = self.ctx.screen
-        from ..session import is_mesh_face
+        from puppet.live.stage import is_mesh_face
 
         self.model = model
         self.editor = FaceEditor(new_face if new_face is not None else model)
@@ -121,8 +121,8 @@ class StudioWindow:
             scores = np.zeros((1, model.k), dtype=np.float32)
         self.state = StudioState(model, Playback(np.asarray(scores, dtype=np.float32), rate))
         self.rig = rig  # a puppet.live.LiveRig: devices, their mapping and the engine
-        from ..takes import take_metadata
-        from .recorder import StudioRecorder
+        from puppet.takes.library import take_metadata
+        from puppet.takes.studio_recorder import StudioRecorder
 
         if rig is not None:
             meta = take_metadata(
@@ -135,7 +135,7 @@ class StudioWindow:
         self.library = None
         if library is not None:
             # every recording goes to a crash-safe journal in the take library as it is made
-            from ..takes import TakeLibrary
+            from puppet.takes.library import TakeLibrary
 
             self.library = TakeLibrary(library)
             self.recorder.sink_factory = lambda m: self.library.create(m, model.k)
@@ -395,7 +395,7 @@ class StudioWindow:
                 saved = ""
                 if self.library is not None and rec.stack.layers:
                     # the take with every pass applied, as a take of its own beside the passes' journals
-                    from ..journal import write_take
+                    from puppet.takes.journal import write_take
 
                     slate = self.library.next_slate()
                     take.metadata["slate"] = slate
@@ -421,8 +421,8 @@ class StudioWindow:
 
     def load_face(self, path: str | Path) -> None:
         """Replace the new face by a face file (an edited face or any model with the same markers)."""
-        from ..model import ModelError
-        from ..session import face_matches, is_mesh_face
+        from puppet.face.model import ModelError
+        from puppet.live.stage import face_matches, is_mesh_face
 
         try:
             face = FaceModel.load(path)

@@ -6,8 +6,8 @@ import pytest
 
 from devices.hid_report import load_profiles as load_hid_profiles
 from devices.midi_profiles import load_profiles as load_midi_profiles
-from puppet.live import shipped_mapping
-from puppet.mapping import load_mapping
+from puppet.live.mapping import load_mapping
+from puppet.live.rig import shipped_mapping
 
 ROOT = Path(__file__).resolve().parents[2]
 

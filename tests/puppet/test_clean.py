@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from puppet.capture import Capture
-from puppet.clean import clean, fill_gaps, interp_gap_frames, kabsch, stabilise
-from puppet.layout import DEFAULT_LAYOUT
-from puppet.synth import synthesize
+from puppet.capture.capture import Capture
+from puppet.capture.clean import clean, fill_gaps, interp_gap_frames, kabsch, stabilise
+from puppet.capture.layout import DEFAULT_LAYOUT
+from puppet.capture.synth import synthesize
 
 # Stated tolerances: RMS error (mm) of a filled marker against the held-out truth of the synthetic speech
 # capture, whose markers carry 0.2 mm noise per coordinate (0.35 mm as a 3-D distance).

@@ -8,10 +8,10 @@ import sys
 import numpy as np
 import pytest
 
-from puppet.data import default_capture_path
-from puppet.formats import read_capture
-from puppet.model import FaceModel
-from puppet.synth import synthesize
+from puppet.capture.formats import read_capture
+from puppet.capture.synth import synthesize
+from puppet.face.model import FaceModel
+from puppet.resources import default_capture_path
 
 
 def run(*args, check=True):

@@ -42,7 +42,7 @@ def test_learn_writes_a_mapping_entry(tmp_path):
     out = tmp_path / "learned.toml"
     proc = run("learn", "--device", f"sim://{script}", "--target", "pc2", "--mapping", str(out), "--seconds", "5")
     assert "knob7 -> pc2" in proc.stdout
-    from puppet.mapping import load_mapping
+    from puppet.live.mapping import load_mapping
 
     m = load_mapping(out, k=6)
     assert m.entries[0].controls == ("knob7",) and m.entries[0].targets == ("pc2",)
@@ -62,8 +62,8 @@ def test_bad_device_and_mapping_are_one_line_errors(tmp_path):
 
 @pytest.fixture
 def window(xvfb):
-    from puppet.live import LiveRig
-    from puppet.session import load_session
+    from puppet.live.rig import LiveRig
+    from puppet.live.stage import load_session
     from puppet.studio.window import StudioWindow
 
     made = []

@@ -9,10 +9,10 @@ import sys
 import numpy as np
 import pytest
 
-from puppet.capture import Capture
-from puppet.data import default_capture_path
-from puppet.formats import read_capture, write_capture
-from puppet.model import FaceModel
+from puppet.capture.capture import Capture
+from puppet.capture.formats import read_capture, write_capture
+from puppet.face.model import FaceModel
+from puppet.resources import default_capture_path
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -26,7 +26,7 @@ def run(*args: str) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory):
-    from puppet.analyze import build_model
+    from puppet.face.fit import build_model
 
     path = tmp_path_factory.mktemp("model") / "model.npz"
     build_model(read_capture(default_capture_path()))[0].save(path)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from puppet.edit import FaceEditor
-from puppet.layout import DEFAULT_LAYOUT, layout_to_json
-from puppet.model import FaceModel
+from puppet.capture.layout import DEFAULT_LAYOUT, layout_to_json
+from puppet.face.editor import FaceEditor
+from puppet.face.model import FaceModel
 
 L = DEFAULT_LAYOUT
 MIRROR = L.mirror_index()
@@ -54,9 +54,9 @@ def test_symmetry_detected(model):
 
 
 def test_symmetry_detected_on_the_fitted_default_model():
-    from puppet.analyze import build_model
-    from puppet.data import default_capture_path
-    from puppet.formats import read_capture
+    from puppet.capture.formats import read_capture
+    from puppet.face.fit import build_model
+    from puppet.resources import default_capture_path
 
     fitted, _ = build_model(read_capture(default_capture_path()))
     ed = FaceEditor(fitted)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from devices.base import ControlEvent
-from puppet.edits import blend, from_poses, resample, retime, smooth, trim
-from puppet.take import Take
+from puppet.takes.edits import blend, from_poses, resample, retime, smooth, trim
+from puppet.takes.take import Take
 
 RATE = 60.0
 

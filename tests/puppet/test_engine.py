@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from devices.base import ControlEvent
-from puppet.engine import Engine
-from puppet.mapping import parse_mapping
-from puppet.model import FaceModel
+from puppet.face.model import FaceModel
+from puppet.live.engine import Engine
+from puppet.live.mapping import parse_mapping
 
 MAP = """
 version = 1

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from puppet.export import (
+from puppet.export.exports import (
     EXPORT_FORMATS,
     add_export_command,
     build_gltf,
@@ -23,7 +23,7 @@ from puppet.export import (
     sample_take,
     take_capture,
 )
-from puppet.take import Take
+from puppet.takes.take import Take
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 TOOLS = REPO_ROOT / "tools"
@@ -32,9 +32,9 @@ TOOLS = REPO_ROOT / "tools"
 @pytest.fixture(scope="module")
 def model():
     """The PCA face fitted from the embedded default capture."""
-    from puppet.analyze import build_model
-    from puppet.data import default_capture_path
-    from puppet.formats import read_capture
+    from puppet.capture.formats import read_capture
+    from puppet.face.fit import build_model
+    from puppet.resources import default_capture_path
 
     fitted, _ = build_model(read_capture(default_capture_path()))
     return fitted
@@ -68,7 +68,7 @@ def test_csv_is_time_then_one_column_a_component(model, take, tmp_path):
 # ---------------------------------------------------------------------------------------------------- markers
 @pytest.mark.parametrize("ext", [".trc", ".c3d"])
 def test_markers_read_back_equal_the_reconstruction(model, take, tmp_path, ext):
-    from puppet.formats import read_capture
+    from puppet.capture.formats import read_capture
 
     path = export_take(take, tmp_path / f"take{ext}", model, progress=False)
     cap = read_capture(path)
@@ -297,9 +297,9 @@ def export_cli(model, tmp_path):
 
 
 def _fake_journal(monkeypatch, take: Take) -> None:
-    journal = types.ModuleType("puppet.journal")
+    journal = types.ModuleType("puppet.takes.journal")
     journal.load_take = lambda path: take.copy()
-    monkeypatch.setitem(sys.modules, "puppet.journal", journal)
+    monkeypatch.setitem(sys.modules, "puppet.takes.journal", journal)
 
 
 def test_export_command_writes_the_file(export_cli, take, tmp_path, monkeypatch):
@@ -315,12 +315,12 @@ def test_export_command_writes_the_file(export_cli, take, tmp_path, monkeypatch)
 
 
 def test_export_command_errors_are_one_clear_line(export_cli, model, take, tmp_path, monkeypatch):
-    from puppet.cli import CLIError
+    from puppet.cli.main import CLIError
 
     src = tmp_path / "take1.take"
     src.write_bytes(b"")
-    monkeypatch.setitem(sys.modules, "puppet.journal", None)  # as if puppet/journal.py did not exist
-    with pytest.raises(CLIError, match="puppet.journal"):
+    monkeypatch.setitem(sys.modules, "puppet.takes.journal", None)  # as if puppet/journal.py did not exist
+    with pytest.raises(CLIError, match="puppet.takes.journal"):
         export_cli(str(src), "--to", str(tmp_path / "out.csv"))
     other = take.copy()
     other.metadata["model_sha256"] = "f" * 64
@@ -335,7 +335,7 @@ def test_export_command_errors_are_one_clear_line(export_cli, model, take, tmp_p
 
 
 def test_a_retargeted_mesh_face_exports_as_its_own_mesh(model, tmp_path):
-    from puppet.meshbind import bind_markers, mesh_model
+    from puppet.face.meshbind import bind_markers, mesh_model
     from puppet.render.mesh import FaceMesh
 
     surf = FaceMesh.from_model(model, levels=2)

@@ -3,18 +3,18 @@
 import numpy as np
 import pytest
 
-from puppet.fox import load_fox, make_fox
-from puppet.layout import DEFAULT_LAYOUT
-from puppet.model import FaceModel
+from puppet.capture.layout import DEFAULT_LAYOUT
+from puppet.face.fox import load_fox, make_fox
+from puppet.face.model import FaceModel
 
 L = DEFAULT_LAYOUT
 
 
 @pytest.fixture(scope="module")
 def source() -> FaceModel:
-    from puppet.analyze import build_model
-    from puppet.data import default_capture_path
-    from puppet.formats import read_capture
+    from puppet.capture.formats import read_capture
+    from puppet.face.fit import build_model
+    from puppet.resources import default_capture_path
 
     model, _ = build_model(read_capture(default_capture_path()))
     return model
@@ -47,7 +47,7 @@ def test_fox_loads_from_data(fox):
 
 
 def test_fox_file_is_up_to_date(fox, source):
-    """data/fox_face.npz is what ``python -m puppet.fox`` makes from today's default capture."""
+    """data/fox.npz is what ``python -m puppet.face.fox`` makes from today's default capture."""
     made = make_fox(source)
     np.testing.assert_allclose(fox.mean, made.mean, atol=1e-6)
     np.testing.assert_allclose(
@@ -116,7 +116,7 @@ def test_make_fox_needs_the_default_layout():
 
 def test_plot_fox(fox, source, tmp_path):
     pytest.importorskip("matplotlib")
-    from puppet.fox import plot_fox
+    from puppet.face.fox import plot_fox
 
     out = plot_fox(fox, tmp_path / "fox.png", source)
     assert out.stat().st_size > 10_000

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from devices.base import ControlEvent
-from puppet.journal import (
+from puppet.takes.journal import (
     JournalError,
     JournalWriter,
     frame_batches,
@@ -18,7 +18,7 @@ from puppet.journal import (
     recover_journal,
     write_take,
 )
-from puppet.take import Take
+from puppet.takes.take import Take
 
 K = 6
 FRAME_BYTES = 5 + 8 + 4 * K + 4  # tag + length, time, coefficients, crc

@@ -9,7 +9,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from puppet.layout import DEFAULT_LAYOUT, FaceLayout, layout_from_json, layout_to_json
+from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout, layout_from_json, layout_to_json
 
 L = DEFAULT_LAYOUT
 

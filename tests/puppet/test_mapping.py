@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from puppet.mapping import MappingError, load_mapping, parse_mapping
+from puppet.live.mapping import MappingError, load_mapping, parse_mapping
 
 MAPPINGS = Path(__file__).resolve().parents[2] / "mappings"
 DT = 1 / 60

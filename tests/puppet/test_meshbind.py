@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from puppet.analyze import build_model
-from puppet.data import default_capture_path
-from puppet.formats import read_capture
-from puppet.layout import DEFAULT_LAYOUT
-from puppet.meshbind import bind_markers, largest_component, load_mesh, mesh_model, similarity_from_pairs
-from puppet.model import FaceModel
+from puppet.capture.formats import read_capture
+from puppet.capture.layout import DEFAULT_LAYOUT
+from puppet.face.fit import build_model
+from puppet.face.meshbind import bind_markers, largest_component, load_mesh, mesh_model, similarity_from_pairs
+from puppet.face.model import FaceModel
+from puppet.resources import default_capture_path
 
 MESH_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "mesh"
 MEDIAPIPE = MESH_DIR / "mediapipe_canonical_face_model.obj"

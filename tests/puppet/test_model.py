@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.linalg import subspace_angles
 
-from puppet.model import FORMAT_VERSION, FaceModel, ModelError, pick_solver
+from puppet.face.model import FORMAT_VERSION, FaceModel, ModelError, pick_solver
 
 
 def low_rank(n: int, d: int, rank: int = 12, noise: float = 0.01, seed: int = 0) -> np.ndarray:

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from puppet.overdub import PassStack, overdub
-from puppet.take import Take
+from puppet.takes.overdub import PassStack, overdub
+from puppet.takes.take import Take
 
 
 def take(seed: int, n: int = 300, k: int = 6, rate: float = 60.0, t0: float = 0.0) -> Take:

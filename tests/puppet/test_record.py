@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from puppet.cli import main
-from puppet.engine import Engine
-from puppet.journal import JournalWriter, frame_batches, is_complete, read_journal
-from puppet.mapping import load_mapping
-from puppet.model import FaceModel
-from puppet.takes import TakeLibrary
+from puppet.cli.main import main
+from puppet.face.model import FaceModel
+from puppet.live.engine import Engine
+from puppet.live.mapping import load_mapping
+from puppet.takes.journal import JournalWriter, frame_batches, is_complete, read_journal
+from puppet.takes.library import TakeLibrary
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM = "sim://mappings/sim_demo.toml"
@@ -27,7 +27,7 @@ MAPPING = "mappings/sim_default.toml"
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory) -> Path:
     """The session's default model, saved, so recorders start without fitting it again."""
-    from puppet.session import load_session
+    from puppet.live.stage import load_session
 
     path = tmp_path_factory.mktemp("model") / "model.npz"
     load_session().model.save(path)

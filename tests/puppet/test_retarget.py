@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from puppet.analyze import build_model
-from puppet.data import default_capture_path
-from puppet.formats import read_capture
-from puppet.layout import DEFAULT_LAYOUT
-from puppet.model import FaceModel
-from puppet.retarget import local_transforms, retarget
+from puppet.capture.formats import read_capture
+from puppet.capture.layout import DEFAULT_LAYOUT
+from puppet.face.fit import build_model
+from puppet.face.model import FaceModel
+from puppet.face.retarget import local_transforms, retarget
+from puppet.resources import default_capture_path
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +95,7 @@ def test_mirrored_face_with_names_swapped_mirrors_the_result(model):
 
 def test_transforms_are_symmetric_on_a_symmetric_target(model):
     """On a symmetric (default layout) target, the mirror marker's map is the mirrored map."""
-    from puppet.retarget import _layout_maps, _neighbourhoods
+    from puppet.face.retarget import _layout_maps, _neighbourhoods
 
     source = _neutral(model)
     rings, mirror, axis = _layout_maps(model, DEFAULT_LAYOUT)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.signal import find_peaks
 
-from puppet.capture import Capture
-from puppet.layout import DEFAULT_LAYOUT as L
-from puppet.synth import FACE_PARAMS, HEAD_PARAMS, PARAMS, deform, dropout_counts, pose, synthesize
+from puppet.capture.capture import Capture
+from puppet.capture.layout import DEFAULT_LAYOUT as L
+from puppet.capture.synth import FACE_PARAMS, HEAD_PARAMS, PARAMS, deform, dropout_counts, pose, synthesize
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +37,7 @@ def test_capture_shape_rate_and_meta(full):
     assert cap.names == list(L.names)
     assert cap.meta["synthetic"] is True
     assert cap.meta["seed"] == 0
-    assert cap.meta["generator"] == "puppet.synth"
+    assert cap.meta["generator"] == "puppet.capture.synth"
     assert set(params) == set(PARAMS)
     for v in params.values():
         assert v.shape == (2000,) and np.isfinite(v).all()

@@ -14,7 +14,7 @@ REPO_ROOT = Path(__file__).resolve().parents[3]
 if importlib.util.find_spec("puppet") is None:  # running the plain pytest script from a checkout
     sys.path.insert(0, str(REPO_ROOT))
 
-from puppet.capture import Capture  # noqa: E402
+from puppet.capture.capture import Capture  # noqa: E402
 
 
 def _random_capture(

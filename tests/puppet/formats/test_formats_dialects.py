@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from puppet.capture import Capture
-from puppet.formats import read_capture, write_capture
-from puppet.formats.text import rate_from_times
+from puppet.capture.capture import Capture
+from puppet.capture.formats import read_capture, write_capture
+from puppet.capture.formats.text import rate_from_times
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 SPEECH = REPO_ROOT / ".." / "shared" / "data" / "speech-landmarks"

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from puppet.capture import Capture, CaptureError
-from puppet.formats import read_capture, write_capture
+from puppet.capture.capture import Capture, CaptureError
+from puppet.capture.formats import read_capture, write_capture
 
 
 def _fails(path, *, line: int | None, match: str, format: str | None = None) -> CaptureError:

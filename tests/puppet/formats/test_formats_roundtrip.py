@@ -7,8 +7,8 @@ import time
 import numpy as np
 import pytest
 
-from puppet.capture import Capture, CaptureError
-from puppet.formats import FORMATS, format_for, read_capture, write_capture
+from puppet.capture.capture import Capture, CaptureError
+from puppet.capture.formats import FORMATS, format_for, read_capture, write_capture
 
 # (format name, file name): formats that keep per-marker names and missing markers
 PER_MARKER = [("text", "cap.txt"), ("trc", "cap.trc"), ("c3d", "cap.c3d"), ("csv", "cap.csv")]

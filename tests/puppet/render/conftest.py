@@ -18,9 +18,9 @@ if importlib.util.find_spec("puppet") is None:  # running the plain pytest scrip
 @functools.lru_cache(maxsize=1)
 def default_model():
     """The PCA face of the embedded default capture (cached: fitting it takes a few seconds)."""
-    from puppet.analyze import build_model
-    from puppet.data import default_capture_path
-    from puppet.formats import read_capture
+    from puppet.capture.formats import read_capture
+    from puppet.face.fit import build_model
+    from puppet.resources import default_capture_path
 
     model, _ = build_model(read_capture(default_capture_path()))
     return model

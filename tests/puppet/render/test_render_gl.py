@@ -7,7 +7,7 @@ import copy
 import numpy as np
 import pytest
 
-from puppet.model import FaceModel
+from puppet.face.model import FaceModel
 
 SIZE = (480, 360)
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from puppet.layout import DEFAULT_LAYOUT, layout_to_json
-from puppet.model import FaceModel
+from puppet.capture.layout import DEFAULT_LAYOUT, layout_to_json
+from puppet.face.model import FaceModel
 from puppet.render.mesh import (
     FaceMesh,
     edge_table,

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from puppet.meshbind import bind_markers, load_mesh, mesh_model
-from puppet.model import FaceModel
+from puppet.face.meshbind import bind_markers, load_mesh, mesh_model
+from puppet.face.model import FaceModel
 from puppet.render.mesh import FaceMesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -26,8 +26,8 @@ def _mesh_face(model: FaceModel, path: Path, landmarks) -> FaceModel:
 def _change(model: FaceModel, face: FaceModel, moving: int, still: int) -> tuple[float, float]:
     """Mean pixel change around two vertices between the most closed and the most open frame of a take: the
     default capture's own performance, played through the model onto the mesh."""
+    from puppet.live.stage import load_session
     from puppet.render.offscreen import OffscreenStudio
-    from puppet.session import load_session
 
     take = load_session().scores
     assert take.shape[1] == face.k

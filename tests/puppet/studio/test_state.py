@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from puppet.model import FaceModel
-from puppet.session import playback_frames
+from puppet.face.model import FaceModel
+from puppet.live.stage import playback_frames
 from puppet.studio.state import Playback, StudioState
 from puppet.studio.ui import Layout
 

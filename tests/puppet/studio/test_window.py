@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from puppet.layout import DEFAULT_LAYOUT
+from puppet.capture.layout import DEFAULT_LAYOUT
 
 
 @pytest.fixture(scope="module")
 def win(xvfb, tmp_path_factory):
     pygame = pytest.importorskip("pygame")
-    from puppet.session import load_session
+    from puppet.live.stage import load_session
     from puppet.studio.window import StudioWindow
 
     ses = load_session()

@@ -10,9 +10,9 @@ import pytest
 @pytest.fixture(scope="module")
 def mesh_face():
     """A small mesh (the default face's surface at level 2, 492 vertices) bound by correspondence."""
-    from puppet.meshbind import bind_markers, mesh_model
+    from puppet.face.meshbind import bind_markers, mesh_model
+    from puppet.live.stage import load_session
     from puppet.render.mesh import FaceMesh
-    from puppet.session import load_session
 
     ses = load_session()
     surf = FaceMesh.from_model(ses.model, levels=2)
@@ -39,7 +39,7 @@ def win(xvfb, mesh_face, tmp_path_factory):
 
 
 def test_load_session_takes_a_mesh_face(mesh_face, tmp_path):
-    from puppet.session import load_session
+    from puppet.live.stage import load_session
 
     ses, face = mesh_face
     face.save(tmp_path / "mesh.npz")

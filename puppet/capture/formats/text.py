@@ -1,0 +1,192 @@
+"""The paper's plain text capture (``.txt``): one frame a line, ``x1 y1 z1 x2 ...``, optional ``#`` headers.
+
+Without a ``# names:`` header markers are named M1..Mm, and without ``# rate:`` 15 fps is assumed (recorded as
+``meta["rate_assumed"]``); the module also holds the parsing helpers the other text readers share.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from puppet.capture.capture import Capture, CaptureError
+
+# Layout, every header optional and allowed anywhere (missing values are written ``nan``):
+#
+#     # names: A B C ...
+#     # rate: 15
+#     # units: mm
+#     # start_time: 0.0
+#     x1 y1 z1 x2 y2 z2 ...      (one frame a line, 3M numbers separated by whitespace)
+
+DEFAULT_RATE = 15.0
+"""Frames per second assumed when a file does not say (the paper's capture rate)."""
+
+
+def read_text(path: str | Path) -> str:
+    """The whole text of a capture file (UTF-8, any byte order mark dropped); CaptureError naming it if absent."""
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise CaptureError(path, "no such file") from None
+    except IsADirectoryError:
+        raise CaptureError(path, "is a directory, not a capture file") from None
+    except OSError as exc:
+        raise CaptureError(path, f"cannot read: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise CaptureError(path, "not a text file (invalid UTF-8)", line) from None
+
+
+def parse_floats(tokens: Sequence[str], path: str | Path, line: int, first_column: int = 1) -> list[float]:
+    """Numbers from text tokens, ``""`` being NaN; CaptureError at the line and column of the first non-number."""
+    try:
+        return list(map(float, tokens))
+    except ValueError:
+        pass
+    out = []
+    for j, tok in enumerate(tokens):
+        tok = tok.strip()
+        if not tok:
+            out.append(np.nan)
+            continue
+        try:
+            out.append(float(tok))
+        except ValueError:
+            raise CaptureError(path, f"not a number: {tok!r} (column {j + first_column})", line) from None
+    return out
+
+
+def _quantum(t: np.ndarray) -> float:
+    """The decimal resolution the time stamps were printed with (0 when they look unrounded)."""
+    scale = max(1.0, float(np.max(np.abs(t))))
+    for k in range(7):
+        q = 10.0**-k
+        tol = max(1e-6, 64 * np.finfo(np.float64).eps * scale / q)
+        if np.all(np.abs(t / q - np.round(t / q)) < tol):
+            return q
+    return 0.0
+
+
+def rate_from_times(times: np.ndarray) -> float | None:
+    """Frame rate from per-frame time stamps (median frame step), or None with fewer than two usable stamps.
+
+    Without dropped frames the step is refined over the whole span and snapped to a whole (else NTSC) rate within
+    the stamps' printed rounding, so coarse time columns still give the exact rate.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    t = t[np.isfinite(t)]
+    if t.size < 2:
+        return None
+    d = np.diff(t)
+    step = float(np.median(d))
+    if not np.isfinite(step) or step <= 0:
+        return None
+    span = step * (t.size - 1)
+    if np.all(np.abs(d - step) < 0.5 * step):
+        span = float(t[-1] - t[0])
+        step = span / (t.size - 1)
+    rate = 1.0 / step
+    # the stamps' rounding bounds the error of the span, and so of the rate
+    slack = max(rate * _quantum(t) / span, 1e-9 * rate)
+    for candidate in (round(rate), round(rate * 1.001) / 1.001):
+        if candidate > 0 and abs(rate - candidate) <= slack:
+            return float(candidate)
+    return float(f"{rate:.12g}")  # drop float noise from the division
+
+
+def make_capture(path: str | Path, **fields) -> Capture:
+    """Build a Capture, turning its validation errors (duplicate names, bad rate) into a CaptureError."""
+    try:
+        return Capture(**fields)
+    except ValueError as exc:
+        raise CaptureError(path, str(exc)) from None
+
+
+def format_float(x: float) -> str:
+    """Shortest text that reads back as exactly the same float (``nan`` for NaN)."""
+    return repr(float(x))
+
+
+def _header_float(path: str | Path, key: str, value: str, line: int) -> float:
+    try:
+        return float(value)
+    except ValueError:
+        raise CaptureError(path, f"{key} is not a number: {value!r}", line) from None
+
+
+def read(path: str | Path) -> Capture:
+    """Read a plain text capture (one frame a line, 3M numbers) into a Capture."""
+    text = read_text(path)
+    names: list[str] | None = None
+    names_line = 0
+    rate: float | None = None
+    units = "mm"
+    start_time = 0.0
+    width: int | None = None
+    rows: list[list[float]] = []
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line:
+            continue
+        if line.startswith("#"):
+            key, sep, value = line[1:].partition(":")
+            if not sep:
+                continue
+            key = key.strip().lower()
+            value = value.strip()
+            if key == "names":
+                names = value.split()
+                names_line = lineno
+                if not names:
+                    raise CaptureError(path, "empty names header", lineno)
+                if rows and width != 3 * len(names):
+                    raise CaptureError(path, f"{len(names)} names for frames of {width} numbers", lineno)
+            elif key == "rate":
+                rate = _header_float(path, "rate", value, lineno)
+                if not (np.isfinite(rate) and rate > 0):
+                    raise CaptureError(path, f"frame rate must be positive, got {value}", lineno)
+            elif key == "units":
+                units = value or units
+            elif key in ("start_time", "start"):
+                start_time = _header_float(path, "start_time", value, lineno)
+            continue
+        tokens = line.split()
+        if width is None:
+            width = 3 * len(names) if names is not None else len(tokens)
+            if width % 3:
+                raise CaptureError(path, f"{width} numbers on a frame line, not a multiple of 3 (x y z)", lineno)
+        if len(tokens) != width:
+            why = f" ({len(names)} markers named on line {names_line})" if names is not None else ""
+            raise CaptureError(path, f"expected {width} numbers{why}, got {len(tokens)}", lineno)
+        rows.append(parse_floats(tokens, path, lineno))
+    if not rows or width is None:
+        raise CaptureError(path, "no frames")
+    frames = np.array(rows, dtype=np.float64).reshape(len(rows), width // 3, 3)
+    meta: dict = {}
+    if names is None:
+        names = [f"M{i + 1}" for i in range(width // 3)]
+    if rate is None:
+        rate = DEFAULT_RATE
+        meta["rate_assumed"] = True
+    return make_capture(path, frames=frames, names=names, rate=rate, units=units, start_time=start_time, meta=meta)
+
+
+def write(capture: Capture, path: str | Path) -> None:
+    """Write a Capture as plain text with names, rate, units and start time headers (exact float round trip)."""
+    bad = [n for n in capture.names if not n or any(c.isspace() for c in n)]
+    if bad:
+        raise CaptureError(path, f"marker names with whitespace cannot be written as text: {bad[:5]}")
+    lines = [
+        f"# facepuppet capture: {capture.n_frames} frames, {capture.n_markers} markers, x1 y1 z1 x2 ... a frame",
+        "# names: " + " ".join(capture.names),
+        f"# rate: {format_float(capture.rate)}",
+        f"# units: {capture.units}",
+        f"# start_time: {format_float(capture.start_time)}",
+    ]
+    lines.extend(" ".join(map(repr, row)) for row in capture.flat().tolist())
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")

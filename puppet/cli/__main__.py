@@ -1,0 +1,7 @@
+"""``python -m puppet.cli``: the ``facepuppet`` command."""
+
+import sys
+
+from puppet.cli.main import main
+
+sys.exit(main())

@@ -1,0 +1,73 @@
+"""Pictures of a face model: a scree plot and each leading component drawn as arrows on the mean face."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from puppet.face.model import FaceModel
+
+
+def plot_model(model: FaceModel, path: str | Path, n_components: int = 4) -> Path:
+    """Write a PNG: the variance explained per component, then for each of the leading ``n_components`` the mean
+    face from the front and the side, with arrows showing the motion of +1 sigma (magnified to be seen)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    n = min(n_components, model.k)
+    mean = model.mean.reshape(-1, 3)
+    names = model.names
+    links = [
+        (names.index(a), names.index(b)) for a, b in model.metadata.get("links", []) if a in names and b in names
+    ]
+    fig = plt.figure(figsize=(4.0 * max(n, 2), 8.6), constrained_layout=True)
+    grid = fig.add_gridspec(3, max(n, 2), height_ratios=[1.0, 1.35, 1.35])
+    ax = fig.add_subplot(grid[0, :])
+    shown = min(model.k, 20)
+    ratio = model.explained_variance_ratio[:shown] * 100
+    ax.bar(np.arange(1, shown + 1), ratio, color="#4c72b0", label="per component")
+    ax.plot(np.arange(1, shown + 1), np.cumsum(ratio), "o-", color="#dd8452", label="cumulative")
+    ax.set_xlabel("component")
+    ax.set_ylabel("variance explained (%)")
+    ax.set_xticks(np.arange(1, shown + 1))
+    ax.set_ylim(0, 105)
+    ax.legend(loc="center right")
+    ax.set_title(f"{model.metadata.get('source') or 'face model'}: {model.k} components")
+    try:
+        from puppet.face.fit import describe
+
+        readings = {r.index: r.reading for r in describe(model, n)}
+    except Exception:  # noqa: BLE001 - a picture without words is still a picture
+        readings = {}
+    for i in range(n):
+        disp = (model.components[i] * model.stddev[i]).reshape(-1, 3)
+        height = float(np.ptp(mean[:, 1])) or 1.0
+        gain = 0.15 * height / max(float(np.abs(disp).max()), 1e-12)
+        disp = disp * gain
+        for row, (h, v, label) in enumerate([(0, 1, "front (x, y)"), (2, 1, "side (z, y)")]):
+            a = fig.add_subplot(grid[1 + row, i])
+            for p, q in links:
+                if row == 1 and min(mean[p, 0], mean[q, 0]) < -1e-6:
+                    continue  # the side view shows the midline and one half, so the halves do not overlap
+                a.plot(mean[[p, q], h], mean[[p, q], v], color="0.75", lw=0.8, zorder=1)
+            a.scatter(mean[:, h], mean[:, v], s=8, color="0.3", zorder=2)
+            a.quiver(
+                mean[:, h], mean[:, v], disp[:, h], disp[:, v],
+                angles="xy", scale_units="xy", scale=1.0, color="#c44e52", width=0.006, zorder=3,
+            )  # fmt: skip
+            a.set_aspect("equal")
+            a.set_xticks([])
+            a.set_yticks([])
+            if row == 0:
+                title = f"PC{i + 1} ({model.explained_variance_ratio[i] * 100:.1f}%)"
+                if readings.get(i + 1):
+                    title += "\n" + readings[i + 1]
+                a.set_title(title, fontsize=9)
+            a.set_xlabel(f"{label}, arrows +1 sigma x{gain:.0f}", fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,153 @@
+"""A live rig: the devices a performer plays, their mapping and the frame engine, opened and closed together.
+
+The devices' threads fill one event queue; :meth:`LiveRig.poll` drains it and steps the engine, so whoever
+owns the frame (the studio window, the headless recorder) gets the coefficients and the device status from one
+object. Device imports stay here and in ``devices``, out of the engine.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from puppet.face.model import FaceModel
+from puppet.live.engine import Engine
+from puppet.live.mapping import Mapping, load_mapping
+from puppet.resources import mappings_dir
+
+
+@dataclass(frozen=True)
+class DeviceStatus:
+    """What the status panel shows for one device."""
+
+    name: str
+    spec: str
+    status: str
+    error: str | None
+    last: str
+
+
+def shipped_mapping(spec_text: str, profile: str | None = None) -> Path | None:
+    """The mapping shipped in ``mappings/`` for a device (by its profile name, else its kind), if any."""
+    from devices import parse_spec
+
+    spec = parse_spec(spec_text)
+    scheme = spec.scheme
+    profile = profile or spec.param("profile")
+    if profile is None and scheme == "midi":
+        from devices.midi_profiles import find_profile
+
+        found = find_profile(spec.target)
+        profile = getattr(found, "id", None) if found is not None else None
+    if profile is None and scheme == "hid" and ":" in spec.target:
+        from devices.hid_report import profile_for
+
+        try:
+            vid, pid = (int(x, 16) for x in spec.target.split(":")[:2])
+            found = profile_for(vid, pid)
+        except ValueError:
+            found = None
+        profile = found.name if found is not None else None
+    names = []
+    if profile:
+        names.append(f"{profile.lower()}_default.toml")
+    names.append(f"{scheme}_default.toml")
+    for n in names:
+        p = mappings_dir() / n
+        if p.is_file():
+            return p
+    return None
+
+
+class LiveRig:
+    """Open ``specs`` on one queue, evaluate ``mapping`` on ``model`` at ``rate`` Hz."""
+
+    def __init__(
+        self,
+        model: FaceModel,
+        specs: list[str],
+        mapping: Mapping | str | Path,
+        rate: float = 60.0,
+        clock=time.monotonic,
+        wait: bool = False,
+    ) -> None:
+        import devices
+
+        if not isinstance(mapping, Mapping):
+            mapping = load_mapping(mapping, k=model.k)
+        self.mapping = mapping
+        self.events = devices.EventQueue()
+        self.clock = clock
+        self.engine = Engine(model, mapping, rate=rate)
+        self.devices = []
+        self.specs = list(specs)
+        self.log: list = []
+        self.keep_log = False
+        self.last_events: list = []
+        try:
+            for spec in specs:
+                self.devices.append(devices.open_device(spec, self.events, clock, wait=wait))
+        except Exception:
+            self.close()
+            raise
+
+    @property
+    def driven(self) -> np.ndarray:
+        """(k,) bool: the components the mapping drives."""
+        return self.engine.driven
+
+    @property
+    def active(self) -> np.ndarray:
+        """(k,) bool: the driven components whose controls have sent a value (the rest follow playback)."""
+        return self.engine.driven & self.engine.state.active
+
+    def poll(self, t: float | None = None) -> np.ndarray:
+        """Drain the queue and step the engine once; returns the (k,) coefficients."""
+        events = self.events.drain()
+        self.last_events = events
+        if self.keep_log:
+            self.log.extend(events)
+        now = self.clock()
+        return self.engine.step(events, now if t is None else t, now)
+
+    def keyboard(self):
+        """The keyboard fader box among the devices, if one is open (the window feeds it keys)."""
+        return next((d for d in self.devices if d.scheme == "keyboard"), None)
+
+    def status(self) -> list[DeviceStatus]:
+        """Each device's state and the last control it sent."""
+        out = []
+        for d, spec in zip(self.devices, self.specs, strict=False):
+            last = ""
+            for (dev, ctl), v in reversed(list(self.engine.last_values.items())):
+                if dev == d.name:
+                    last = f"{ctl} {v:.3f}"
+                    break
+            out.append(DeviceStatus(d.name, spec, d.status, d.error, last))
+        return out
+
+    def close(self) -> None:
+        for d in self.devices:
+            d.close()
+        self.devices = []
+
+
+def default_devices() -> tuple[list[str], Path | None, str]:
+    """What ``facepuppet perform`` plays with no flags: the first connected device with a shipped mapping,
+    else the keyboard. Returns (specs, mapping path, a sentence saying what was chosen)."""
+    from devices import list_devices
+
+    found, _ = list_devices()
+    for info in found:
+        if info.scheme in ("keyboard", "sim", "replay", "osc"):
+            continue
+        if info.scheme == "serial" or "virtual:" in info.spec:
+            continue  # a serial port or a virtual port could be anything: name it with --device
+        m = shipped_mapping(info.spec, getattr(info, "profile", None))
+        if m is not None:
+            return [info.spec], m, f"found {info.description}: {info.spec} with {m.name}"
+    m = mappings_dir() / "keyboard_default.toml"
+    return ["keyboard://"], m, "no known controller found: the keyboard is the fader box (hold 1-8, Shift lowers)"
