@@ -28,8 +28,8 @@ from puppet.capture.formats import read_capture  # noqa: E402
 from puppet.face.fit import build_model  # noqa: E402
 from puppet.resources import default_capture_path  # noqa: E402
 
-sys.path.insert(0, str(ROOT / "tests" / "puppet"))
-from test_meshbind import ICT, ict_landmarks  # noqa: E402
+sys.path.insert(0, str(ROOT))
+from tests.shared_data import ICT, ict_landmarks  # noqa: E402
 
 
 def main() -> int:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,9 +10,7 @@ import pytest
 from puppet.face.meshbind import bind_markers, load_mesh, mesh_model
 from puppet.face.model import FaceModel
 from puppet.render.mesh import FaceMesh
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from test_meshbind import ICT, MEDIAPIPE, MEDIAPIPE_LANDMARKS, ict_landmarks  # noqa: E402
+from tests.shared_data import ICT, MEDIAPIPE, MEDIAPIPE_LANDMARKS, ict_landmarks
 
 
 def _mesh_face(model: FaceModel, path: Path, landmarks) -> FaceModel:

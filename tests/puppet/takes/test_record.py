@@ -19,7 +19,7 @@ from puppet.live.mapping import load_mapping
 from puppet.takes.journal import JournalWriter, frame_batches, is_complete, read_journal
 from puppet.takes.library import TakeLibrary
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SIM = "sim://mappings/sim_demo.toml"
 MAPPING = "mappings/sim_default.toml"
 

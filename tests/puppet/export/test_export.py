@@ -25,7 +25,7 @@ from puppet.export.exports import (
 )
 from puppet.takes.take import Take
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+REPO_ROOT = Path(__file__).resolve().parents[3]
 TOOLS = REPO_ROOT / "tools"
 
 

@@ -12,7 +12,7 @@ from puppet.capture.capture import Capture
 from puppet.capture.formats import read_capture, write_capture
 from puppet.capture.formats.text import rate_from_times
 
-REPO_ROOT = Path(__file__).resolve().parents[3]
+REPO_ROOT = Path(__file__).resolve().parents[4]
 SPEECH = REPO_ROOT / ".." / "shared" / "data" / "speech-landmarks"
 
 # ---------------------------------------------------------------- text

@@ -7,7 +7,7 @@ import pytest
 
 from puppet.live.mapping import MappingError, load_mapping, parse_mapping
 
-MAPPINGS = Path(__file__).resolve().parents[2] / "mappings"
+MAPPINGS = Path(__file__).resolve().parents[3] / "mappings"
 DT = 1 / 60
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-REPO_ROOT = Path(__file__).resolve().parents[3]
+REPO_ROOT = Path(__file__).resolve().parents[4]
 
 if importlib.util.find_spec("puppet") is None:  # running the plain pytest script from a checkout
     sys.path.insert(0, str(REPO_ROOT))
