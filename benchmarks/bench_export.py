@@ -21,10 +21,10 @@ from rich.console import Console
 from rich.table import Table
 
 try:
-    import puppet.export.exports as export
+    import puppet.export as export
 except ImportError:  # a checkout that was not installed with ``pip install -e .``
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    import puppet.export.exports as export
+    import puppet.export as export
 
 from puppet.capture.formats import read_capture  # noqa: E402
 from puppet.face.fit import build_model  # noqa: E402

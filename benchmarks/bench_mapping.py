@@ -15,7 +15,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from devices.base import ControlEvent
+from devices.events import ControlEvent
 from puppet.face.model import FaceModel
 from puppet.live.engine import Engine
 from puppet.live.mapping import parse_mapping

@@ -30,7 +30,7 @@ except ImportError:  # a checkout that was not installed with ``pip install -e .
 
 import rtmidi
 
-from devices import STATUS, EventQueue
+from devices.events import STATUS, EventQueue
 
 FRAME_S = 1 / 60
 

@@ -25,14 +25,15 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from devices.base import ControlEvent
+from devices.events import ControlEvent
 from devices.sim import load_script
 from puppet.live.engine import Engine
 from puppet.live.mapping import load_mapping
 from puppet.live.rig import LiveRig
-from puppet.live.stage import load_session
+from puppet.live.stage import open_stage
 from puppet.takes.journal import JournalWriter, read_journal
-from puppet.takes.library import record, take_metadata
+from puppet.takes.library import take_metadata
+from puppet.takes.recorder import record
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "mappings" / "sim_demo.toml"
@@ -168,7 +169,7 @@ def main() -> None:
     ap.add_argument("--dir", help="folder for the take files (default: a temporary folder)")
     args = ap.parse_args()
     con = Console(highlight=False)
-    model = load_session().model
+    model = open_stage().model
     mapping = load_mapping(MAPPING, k=model.k)
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         folder = Path(tmp)

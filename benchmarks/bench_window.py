@@ -67,10 +67,10 @@ def main() -> None:
         from rich.console import Console
         from rich.table import Table
 
-        from puppet.live.stage import load_session
+        from puppet.live.stage import open_stage
         from puppet.studio.window import StudioWindow
 
-        ses = load_session(model=args.model, face=args.face)
+        ses = open_stage(model=args.model, face=args.face)
         size = tuple(int(v) for v in args.size.split("x"))
         win = StudioWindow(
             ses.model, ses.new_face, ses.scores, ses.rate, size=size, levels=args.levels, vsync=False

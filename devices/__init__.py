@@ -12,31 +12,17 @@ from __future__ import annotations
 import time
 from importlib import import_module
 
-from .base import (
-    STATUS,
-    Clock,
-    ControlEvent,
+from devices.base import (
+    BACKENDS,
     Device,
     DeviceDisconnected,
     DeviceError,
     DeviceInfo,
     DeviceSpec,
-    EventQueue,
     match_name,
     parse_spec,
 )
-
-BACKENDS: dict[str, str] = {
-    "midi": "devices.midi",
-    "gamepad": "devices.gamepad",
-    "hid": "devices.hid_device",
-    "serial": "devices.serial_device",
-    "osc": "devices.osc",
-    "sim": "devices.sim",
-    "keyboard": "devices.sim",
-    "replay": "devices.replay",
-}
-"""Backend module of each spec scheme."""
+from devices.events import STATUS, Clock, ControlEvent, EventQueue
 
 __all__ = [
     "BACKENDS",

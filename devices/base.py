@@ -8,54 +8,23 @@ A disconnect is an event (``control == STATUS``) and a status, never an exceptio
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from urllib.parse import parse_qsl, unquote, urlsplit
 
-STATUS = "__status__"
-"""The control name of status events: value 1.0 connected, 0.0 disconnected (``kind == "status"``)."""
-
-Clock = Callable[[], float]
+from devices.events import STATUS, Clock, ControlEvent, EventQueue
+from puppet.errors import FacepuppetError
 
 
-@dataclass(frozen=True, slots=True)
-class ControlEvent:
-    """One input from one control: ``value`` normalised (0..1 faders, -1..1 axes, 0/1 buttons, a signed step
-    for relative encoders), ``t`` in seconds on the one monotonic clock the devices share.
-
-    ``kind`` is ``"continuous"`` (the latest value wins), ``"button"`` (every edge counts), ``"relative"``
-    (steps add up) or ``"status"`` (connected / disconnected).
-    """
-
-    device: str
-    control: str
-    value: float
-    t: float
-    kind: str = "continuous"
-
-    def to_json(self) -> dict:
-        """The event as one JSON-lines record (the format ``facepuppet monitor --log`` writes)."""
-        return {
-            "device": self.device,
-            "control": self.control,
-            "value": self.value,
-            "t": self.t,
-            "kind": self.kind,
-        }
-
-    @classmethod
-    def from_json(cls, d: dict) -> ControlEvent:
-        return cls(
-            str(d["device"]), str(d["control"]), float(d["value"]), float(d["t"]), str(d.get("kind", "continuous"))
-        )
-
-
-class DeviceError(Exception):
+class DeviceError(FacepuppetError):
     """A device could not be found, opened or understood; the message names the device and what to do."""
+
+
+class ProfileError(DeviceError):
+    """A device profile file (MIDI or HID) is missing or wrong; the message names the file, the key and a fix."""
 
 
 @dataclass(frozen=True)
@@ -93,7 +62,17 @@ class DeviceSpec:
             raise DeviceError(f"{self.text}: {key}={raw!r} is not a number") from None
 
 
-SCHEMES = ("midi", "gamepad", "hid", "serial", "osc", "sim", "keyboard", "replay")
+BACKENDS: dict[str, str] = {
+    "midi": "devices.midi",
+    "gamepad": "devices.gamepad",
+    "hid": "devices.hid_device",
+    "serial": "devices.serial_device",
+    "osc": "devices.osc",
+    "sim": "devices.sim",
+    "keyboard": "devices.sim",
+    "replay": "devices.replay",
+}
+"""The one registry of device schemes: each spec scheme and the backend module that opens it."""
 
 
 def parse_spec(text: str) -> DeviceSpec:
@@ -105,8 +84,8 @@ def parse_spec(text: str) -> DeviceSpec:
     except ValueError as exc:  # e.g. an unbalanced "[" in a port name
         raise DeviceError(f"{text!r}: {exc}; quote odd characters in the name (%5B for [)") from None
     scheme = parts.scheme.lower()
-    if scheme not in SCHEMES:
-        raise DeviceError(f"{text}: unknown device kind {scheme!r}; known: {', '.join(SCHEMES)}")
+    if scheme not in BACKENDS:
+        raise DeviceError(f"{text}: unknown device kind {scheme!r}; known: {', '.join(BACKENDS)}")
     target = unquote(parts.netloc + parts.path)
     params = dict(parse_qsl(parts.query, keep_blank_values=True))
     return DeviceSpec(scheme, target, params, text)
@@ -132,32 +111,6 @@ def match_name(query: str, names: Iterable[str], what: str = "device") -> str:
 
 class DeviceDisconnected(Exception):
     """Raised inside a driver's reader when its device went away; the base class reports it and reconnects."""
-
-
-class EventQueue:
-    """The one-way channel from device threads to the frame loop: put from any thread, drain in the loop."""
-
-    def __init__(self) -> None:
-        self._q: queue.SimpleQueue[ControlEvent] = queue.SimpleQueue()
-
-    def put(self, event: ControlEvent) -> None:
-        self._q.put(event)
-
-    def drain(self) -> list[ControlEvent]:
-        """Every event queued so far, in arrival order."""
-        out = []
-        try:
-            while True:
-                out.append(self._q.get_nowait())
-        except queue.Empty:
-            return out
-
-    def get(self, timeout: float | None = None) -> ControlEvent | None:
-        """The next event, waiting up to ``timeout`` seconds (None when none came)."""
-        try:
-            return self._q.get(timeout=timeout)
-        except queue.Empty:
-            return None
 
 
 class Device(ABC):

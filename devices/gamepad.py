@@ -55,17 +55,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-from .base import (
-    Clock,
-    ControlEvent,
-    Device,
-    DeviceDisconnected,
-    DeviceError,
-    DeviceInfo,
-    DeviceSpec,
-    EventQueue,
-    match_name,
-)
+from devices.base import Device, DeviceDisconnected, DeviceError, DeviceInfo, DeviceSpec, match_name
+from devices.events import Clock, ControlEvent, EventQueue
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 os.environ.setdefault("SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS", "1")

@@ -23,16 +23,9 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 from urllib.parse import quote
 
-from .base import (
-    Clock,
-    ControlEvent,
-    Device,
-    DeviceDisconnected,
-    DeviceError,
-    DeviceInfo,
-    DeviceSpec,
-    EventQueue,
-)
+from devices.base import Device, DeviceDisconnected, DeviceError, DeviceInfo, DeviceSpec
+from devices.events import Clock, ControlEvent, EventQueue
+
 from .hid_report import HidProfile, ProfileError, ReportDecoder, find_profile, load_profiles, profile_for
 
 

@@ -28,7 +28,7 @@ from importlib.resources import files
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from .base import DeviceError
+from devices.base import ProfileError
 
 KINDS = ("axis", "trigger", "fader", "flex", "button", "hat")
 """Field kinds: ``axis`` -> -1..1; ``trigger``, ``fader``, ``flex`` -> 0..1; ``button`` -> 0/1; ``hat`` -> x/y."""
@@ -47,10 +47,6 @@ _REPORT_KEYS = {"id", "length", "fields"}
 _FIELD_KEYS = {
     "name", "kind", "byte", "bit", "bit_offset", "bits", "signed", "logical_min", "logical_max", "invert", "usage",
 }  # fmt: skip
-
-
-class ProfileError(DeviceError):
-    """A HID profile file is malformed: the message names the file, the key and how to fix it."""
 
 
 class Reading(NamedTuple):

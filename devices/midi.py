@@ -28,17 +28,9 @@ from urllib.parse import quote
 import mido
 import rtmidi
 
-from .base import (
-    Clock,
-    ControlEvent,
-    Device,
-    DeviceDisconnected,
-    DeviceError,
-    DeviceInfo,
-    DeviceSpec,
-    EventQueue,
-    match_name,
-)
+from devices.base import Device, DeviceDisconnected, DeviceError, DeviceInfo, DeviceSpec, match_name
+from devices.events import Clock, ControlEvent, EventQueue
+
 from .midi_parse import MidiParser
 from .midi_profiles import MidiProfile, find_profile, load_profile
 

@@ -33,7 +33,8 @@ from functools import lru_cache
 from importlib.resources import files
 from pathlib import Path
 
-from .base import STATUS, DeviceError
+from devices.base import ProfileError
+from devices.events import STATUS
 
 PROFILE_DIR = Path(str(files("devices").joinpath("profiles", "midi")))
 """Where the shipped profiles are; ``profile=ID`` names a file here by its stem."""
@@ -61,10 +62,6 @@ _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
 _TOP_KEYS = ("name", "match", "description", "channel", "nrpn", "controls")
 _CONTROL_KEYS = (*SOURCES, "channel", "kind", "bits", "relative", "unipolar")
 _RANGES = {"cc": 127, "note": 127, "nrpn": 16383, "aftertouch": 127}
-
-
-class ProfileError(DeviceError):
-    """A profile file is missing or wrong; the message names the file, the key and how to fix it."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,7 +28,8 @@ from dataclasses import dataclass
 from pythonosc.dispatcher import Dispatcher
 from pythonosc.osc_server import BlockingOSCUDPServer
 
-from .base import Clock, ControlEvent, Device, DeviceDisconnected, DeviceError, DeviceInfo, DeviceSpec, EventQueue
+from devices.base import Device, DeviceDisconnected, DeviceError, DeviceInfo, DeviceSpec
+from devices.events import Clock, ControlEvent, EventQueue
 
 __all__ = [
     "DEFAULT_HOST",

@@ -13,7 +13,8 @@ import time
 from collections.abc import Iterable
 from pathlib import Path
 
-from .base import Clock, ControlEvent, Device, DeviceError, DeviceInfo, DeviceSpec, EventQueue
+from devices.base import Device, DeviceError, DeviceInfo, DeviceSpec
+from devices.events import Clock, ControlEvent, EventQueue
 
 
 def read_log(path: str | Path) -> list[ControlEvent]:

@@ -26,18 +26,9 @@ from urllib.parse import quote
 import serial
 from serial.tools import list_ports
 
-from .base import (
-    STATUS,
-    Clock,
-    ControlEvent,
-    Device,
-    DeviceDisconnected,
-    DeviceError,
-    DeviceInfo,
-    DeviceSpec,
-    EventQueue,
-    parse_spec,
-)
+from devices.base import Device, DeviceDisconnected, DeviceError, DeviceInfo, DeviceSpec, parse_spec
+from devices.events import STATUS, Clock, ControlEvent, EventQueue
+
 from .serial_parse import (
     Calibration,
     CalibrationError,

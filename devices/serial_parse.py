@@ -16,7 +16,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .base import DeviceError
+from devices.base import DeviceError
 
 __all__ = [
     "CALIBRATION_VERSION",

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import Clock, ControlEvent, Device, DeviceError, DeviceInfo, DeviceSpec, EventQueue
+from devices.base import Device, DeviceError, DeviceInfo, DeviceSpec
+from devices.events import Clock, ControlEvent, EventQueue
 
 SCRIPT_VERSION = 1
 WAVES = ("sine", "triangle", "square", "saw", "ramp", "steps", "noise", "constant")

@@ -11,18 +11,16 @@ from pathlib import Path
 
 import numpy as np
 
+from puppet.errors import FacepuppetError
 
-class CaptureError(ValueError):
+
+class CaptureError(FacepuppetError, ValueError):
     """A capture file could not be read; the message names the file and, where known, the line."""
 
     def __init__(self, path: str | Path | None, message: str, line: int | None = None) -> None:
         self.path = None if path is None else str(path)
-        self.line = line
         self.reason = message
-        where = self.path or "<capture>"
-        if line is not None:
-            where = f"{where}:{line}"
-        super().__init__(f"{where}: {message}")
+        super().__init__(message, file=self.path or "<capture>", line=line)
 
 
 @dataclass

@@ -18,6 +18,8 @@ from typing import Literal
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
+from puppet.errors import FacepuppetError
+
 FORMAT_VERSION = 1
 """Version of the ``.npz`` layout written by :meth:`FaceModel.save`; files from a newer version are refused."""
 
@@ -27,7 +29,7 @@ DEFAULT_LIMIT = 3.0
 """Default per-component limit, in sigma."""
 
 
-class ModelError(ValueError):
+class ModelError(FacepuppetError, ValueError):
     """A face model could not be fitted, loaded or used; the message says why and what to do."""
 
 

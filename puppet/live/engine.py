@@ -15,13 +15,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from devices.events import STATUS
 from puppet.face.model import FaceModel
 from puppet.live.mapping import Mapping, MappingState
 
 LATENCY_FRAMES = 20_000
 """Latency figures cover the most recent frames only, so a long session's memory stays bounded."""
 
-STATUS = "__status__"  # the control name devices use for connect/disconnect events (devices.base.STATUS)
+
 MAX_RATE = 240.0
 
 

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from puppet.errors import FacepuppetError
+
 MAPPING_VERSION = 1
 CURVES = ("linear", "expo", "s-curve", "points")
 COMBINES = ("add", "max", "priority")
@@ -46,15 +48,12 @@ TOP_KEYS = {"version", "name", "description", "combine", "poses", "map", "device
 COMPONENT = re.compile(r"^pc([1-9][0-9]*)$")
 
 
-class MappingError(ValueError):
+class MappingError(FacepuppetError, ValueError):
     """A mapping file is wrong; the message names the file, the line, the key and how to fix it."""
 
     def __init__(self, path: str | None, key: str, message: str, fix: str, line: int | None = None) -> None:
-        self.path, self.key, self.line, self.fix = path, key, line, fix
-        where = path or "<mapping>"
-        if line is not None:
-            where += f":{line}"
-        super().__init__(f"{where}: {key}: {message}; {fix}")
+        self.path, self.key = path, key
+        super().__init__(f"{key}: {message}", file=path or "<mapping>", line=line, fix=fix)
 
 
 @dataclass(frozen=True)

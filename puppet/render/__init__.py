@@ -1,8 +1,9 @@
 """The renderer: the face model drawn by OpenGL 3.3 (moderngl), live in a window or offscreen to PNG and MP4.
 
 ``mesh`` (numpy and scipy only) turns a model into a subdivided surface and the bases the GPU blends; ``gl``
-draws them (:class:`FaceRenderer`, :class:`Camera`, :class:`Studio`); ``offscreen`` renders without a window
-(:class:`OffscreenStudio`). The GL names are imported on first use, so ``puppet.render.mesh`` needs no OpenGL.
+draws them (:class:`FaceRenderer`, :class:`Studio`) with the GLSL of ``shaders/`` (``shader_source``), seen by a
+``camera`` (:class:`Camera`) and skinned by ``paint``; ``offscreen`` renders without a window
+(:class:`OffscreenStudio`). The names are imported on first use, so ``puppet.render.mesh`` needs no OpenGL.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ __all__ = [
 ]
 
 _LAZY = {
-    "Camera": "gl",
+    "Camera": "camera",
     "FaceRenderer": "gl",
     "Studio": "gl",
     "OffscreenStudio": "offscreen",

@@ -16,46 +16,14 @@ import numpy as np
 
 from puppet.capture.layout import FaceLayout
 from puppet.face.model import FaceModel
-from puppet.render.gl import BACKGROUND_GLSL, DEFAULT_BACKGROUND, MODES, Camera, FaceRenderer, Studio
+from puppet.render.camera import Camera
+from puppet.render.gl import DEFAULT_BACKGROUND, MODES, FaceRenderer, Studio
+from puppet.render.shader_source import shader_source
 
 __all__ = ["EGL_PACKAGES", "OffscreenStudio", "RenderError", "create_context"]
 
 EGL_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri"
 """The Debian/Ubuntu packages that give a headless EGL OpenGL (Mesa's llvmpipe where there is no GPU)."""
-
-
-_RESOLVE_VS = """
-#version 330 core
-void main() {
-    vec2 p = vec2((gl_VertexID << 1) & 2, gl_VertexID & 2);
-    gl_Position = vec4(2.0 * p - 1.0, 0.0, 1.0);
-}
-"""
-
-_RESOLVE_FS = (
-    """
-#version 330 core
-"""
-    + BACKGROUND_GLSL
-    + """
-uniform sampler2DMS u_image;  // the faces, premultiplied, over transparent
-uniform int u_samples;
-uniform vec4 u_viewports[2];  // (x, y, w, h) of each face's viewport, for its backdrop
-uniform int u_n_viewports;
-out vec4 f_color;
-
-void main() {
-    ivec2 px = ivec2(gl_FragCoord.xy);
-    vec4 sum = vec4(0.0);
-    for (int i = 0; i < u_samples; ++i) sum += texelFetch(u_image, px, i);
-    sum /= float(u_samples);
-    vec4 vp = u_viewports[0];
-    if (u_n_viewports > 1 && gl_FragCoord.x >= u_viewports[1].x) vp = u_viewports[1];
-    vec3 back = studio_background((gl_FragCoord.xy - vp.xy) / vp.zw, vp.z / vp.w);
-    f_color = vec4(sum.rgb + (1.0 - sum.a) * back, 1.0);
-}
-"""
-)
 
 
 class RenderError(RuntimeError):
@@ -143,7 +111,10 @@ class OffscreenStudio:
                 color_attachments=[self._msaa_tex],
                 depth_attachment=ctx.depth_renderbuffer(self.size, samples=self.samples),
             )
-            self._resolve = ctx.program(vertex_shader=_RESOLVE_VS, fragment_shader=_RESOLVE_FS)
+            self._resolve = ctx.program(
+                vertex_shader=shader_source("resolve.vert.glsl"),
+                fragment_shader=shader_source("resolve.frag.glsl"),
+            )
             self._resolve["u_samples"].value = self.samples
             self._resolve_vao = ctx.vertex_array(self._resolve, [])
         else:

@@ -11,46 +11,9 @@ from collections import OrderedDict
 
 import numpy as np
 
-os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+from puppet.render.shader_source import shader_source
 
-_RECT_VS = """
-#version 330 core
-uniform vec2 screen;
-in vec2 pos;
-in vec4 color;
-out vec4 v_color;
-void main() {
-    vec2 ndc = vec2(pos.x / screen.x * 2.0 - 1.0, 1.0 - pos.y / screen.y * 2.0);
-    gl_Position = vec4(ndc, 0.0, 1.0);
-    v_color = color;
-}
-"""
-_RECT_FS = """
-#version 330 core
-in vec4 v_color;
-out vec4 frag;
-void main() { frag = v_color; }
-"""
-_TEXT_VS = """
-#version 330 core
-uniform vec2 screen;
-uniform vec4 box;  // x, y, w, h in pixels, origin top left
-in vec2 corner;
-out vec2 uv;
-void main() {
-    vec2 p = box.xy + corner * box.zw;
-    gl_Position = vec4(p.x / screen.x * 2.0 - 1.0, 1.0 - p.y / screen.y * 2.0, 0.0, 1.0);
-    uv = corner;
-}
-"""
-_TEXT_FS = """
-#version 330 core
-uniform sampler2D tex;
-uniform vec4 color;
-in vec2 uv;
-out vec4 frag;
-void main() { frag = vec4(color.rgb, color.a * texture(tex, uv).r); }
-"""
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 Color = tuple[float, float, float, float]
 
@@ -65,8 +28,14 @@ class Overlay:
         self.ctx = ctx
         self.font = pygame.font.Font(None, int(font_size * 1.3))
         self.small = pygame.font.Font(None, int(font_size * 1.1))
-        self._rect_prog = ctx.program(vertex_shader=_RECT_VS, fragment_shader=_RECT_FS)
-        self._text_prog = ctx.program(vertex_shader=_TEXT_VS, fragment_shader=_TEXT_FS)
+        self._rect_prog = ctx.program(
+            vertex_shader=shader_source("overlay_rect.vert.glsl"),
+            fragment_shader=shader_source("overlay_rect.frag.glsl"),
+        )
+        self._text_prog = ctx.program(
+            vertex_shader=shader_source("overlay_text.vert.glsl"),
+            fragment_shader=shader_source("overlay_text.frag.glsl"),
+        )
         self._rect_buf = ctx.buffer(reserve=6 * 6 * 4 * 256, dynamic=True)
         self._rect_vao = ctx.vertex_array(self._rect_prog, [(self._rect_buf, "2f 4f", "pos", "color")])
         quad = np.array([0, 0, 1, 0, 0, 1, 1, 1], dtype="f4")

@@ -17,7 +17,8 @@ import numpy as np
 
 from puppet.face.editor import FaceEditor
 from puppet.face.model import FaceModel
-from puppet.studio.state import Playback, StudioState
+from puppet.live.playback import Playback
+from puppet.studio.state import StudioState
 from puppet.studio.ui import KEYS, Layout
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -68,7 +69,8 @@ class StudioWindow:
         import moderngl
         import pygame
 
-        from puppet.render.gl import Camera, FaceRenderer
+        from puppet.render.camera import Camera
+        from puppet.render.gl import FaceRenderer
         from puppet.render.offscreen import release_egl_thread
         from puppet.studio.overlay import Overlay
 
@@ -110,7 +112,7 @@ class StudioWindow:
             self.ctx = moderngl.create_context(require=330)
             self.size = pygame.display.get_window_size()
             self.target = self.ctx.screen
-        from puppet.live.stage import is_mesh_face
+        from puppet.face.faces import is_mesh_face
 
         self.model = model
         self.editor = FaceEditor(new_face if new_face is not None else model)
@@ -122,7 +124,7 @@ class StudioWindow:
         self.state = StudioState(model, Playback(np.asarray(scores, dtype=np.float32), rate))
         self.rig = rig  # a puppet.live.LiveRig: devices, their mapping and the engine
         from puppet.takes.library import take_metadata
-        from puppet.takes.studio_recorder import StudioRecorder
+        from puppet.takes.recorder import PassRecorder
 
         if rig is not None:
             meta = take_metadata(
@@ -131,7 +133,7 @@ class StudioWindow:
         else:
             meta = {"model_sha256": model.hash(), "k": model.k}
         meta["source"] = model.metadata.get("source")
-        self.recorder = StudioRecorder(model.k, meta)
+        self.recorder = PassRecorder(model.k, meta)
         self.library = None
         if library is not None:
             # every recording goes to a crash-safe journal in the take library as it is made
@@ -259,7 +261,8 @@ class StudioWindow:
             return
         take_time = self.state.playback._t if rec.overdubbing else None
         events = self.rig.last_events if self.rig is not None else None
-        if rec.tick(dt, take_time, self.coefficients(), events) and rec.overdubbing:
+        now = self.rig.clock() if self.rig is not None else None
+        if rec.tick(dt, take_time, self.coefficients(), events, now=now) and rec.overdubbing:
             self.state.playback.playing = True  # the take underneath plays while the pass records
             self.state.at_mean = False
 
@@ -421,8 +424,8 @@ class StudioWindow:
 
     def load_face(self, path: str | Path) -> None:
         """Replace the new face by a face file (an edited face or any model with the same markers)."""
+        from puppet.face.faces import faces_match, is_mesh_face
         from puppet.face.model import ModelError
-        from puppet.live.stage import face_matches, is_mesh_face
 
         try:
             face = FaceModel.load(path)
@@ -430,7 +433,7 @@ class StudioWindow:
         except (ModelError, OSError, ValueError) as exc:
             self.say(f"cannot load {path}: {exc}")
             return
-        if not face_matches(face, self.model):
+        if not faces_match(face, self.model):
             self.say(f"{path}: its markers or components do not match the captured face")
             return
         self.editor = editor

@@ -418,7 +418,7 @@ def read_journal(path: str | Path) -> tuple[Take, bool, JournalReport]:
     close record), whether it was closed, and a :class:`JournalReport`. A torn or corrupt record ends the read
     and is reported, never raised; only a file with no valid header raises JournalError.
     """
-    from devices.base import ControlEvent
+    from devices.events import ControlEvent
 
     path = Path(path)
     data = path.read_bytes()

@@ -1,4 +1,4 @@
-"""The take library and the headless recorder: slate-named takes in one folder, crashed ones found and recovered.
+"""The take library: slate-named takes in one folder, crashed ones found and recovered.
 
 A library is a folder of ``.take`` files (journals, see :mod:`puppet.journal`) named by slate,
 ``scene_shot_take`` such as ``s01_sh02_t003``, numbered on per scene and shot. A take that was never closed
@@ -10,18 +10,13 @@ rate and journals every frame and event as it goes, the same loop for the comman
 from __future__ import annotations
 
 import hashlib
-import math
 import re
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from puppet.takes.journal import (
     JournalError,
-    JournalStats,
     JournalWriter,
     is_complete,
     is_recording,
@@ -125,7 +120,6 @@ class TakeLibrary:
         return take
 
 
-# ---- recording ------------------------------------------------------------------------------------------
 def take_metadata(
     model,
     mapping,
@@ -158,101 +152,3 @@ def take_metadata(
         "slate": slate,
         "notes": notes,
     }
-
-
-@dataclass
-class RecordResult:
-    """What a recording did: frames written against those the rate promised, late frames, events, the event
-    latencies (median, p99, max in ms), the real seconds it took, and the journal's own figures."""
-
-    frames: int
-    expected: int
-    events: int
-    late_frames: int
-    elapsed: float
-    interrupted: bool
-    latency: dict
-    journal: JournalStats
-
-    @property
-    def dropped(self) -> int:
-        """Frames the rate promised that were not made (the engine skips ahead after a late frame)."""
-        return max(0, self.expected - self.frames)
-
-    def summary(self) -> dict:
-        """The figures as the take's close-record summary."""
-        return {
-            "frames": self.frames,
-            "expected": self.expected,
-            "dropped": self.dropped,
-            "late_frames": self.late_frames,
-            "events": self.events,
-            "elapsed_s": self.elapsed,
-            "interrupted": self.interrupted,
-            **{key: v for key, v in self.latency.items() if key.endswith("_ms")},
-            "max_flush_gap_s": self.journal.max_flush_gap_s,
-        }
-
-
-def record(
-    engine,
-    drain: Callable[[], list],
-    writer: JournalWriter,
-    seconds: float,
-    *,
-    clock: Callable[[], float] = time.monotonic,
-    sleep: Callable[[float], None] = time.sleep,
-    on_frame: Callable[[int, float], None] | None = None,
-) -> RecordResult:
-    """Run ``engine`` for ``seconds`` on ``clock``, journaling each frame after the events it used.
-
-    Times in the take count from its start (one period before the first frame), events' times too, so frames
-    and events share one timeline. Ctrl+C ends the recording early and the take stays whole; the caller closes
-    ``writer`` (with :meth:`RecordResult.summary`).
-    """
-    from devices.base import ControlEvent
-
-    pending: list = []
-    origin: list[float] = []
-    period = engine.period
-    frames = 0
-
-    def take_drain() -> list:
-        evs = drain()
-        pending.extend(evs)
-        return evs
-
-    def frame(t: float, c: np.ndarray) -> None:
-        nonlocal frames
-        if not origin:
-            origin.append(t - period)
-        t0 = origin[0]
-        for ev in pending:
-            writer.write_event(ControlEvent(ev.device, ev.control, ev.value, ev.t - t0, ev.kind))
-        pending.clear()
-        writer.write_frame(t - t0, c)
-        frames += 1
-        if on_frame is not None:
-            on_frame(frames, t - t0)
-
-    late0, events0 = engine.stats.late_frames, engine.stats.events
-    start = clock()
-    interrupted = False
-    try:
-        engine.run(drain=take_drain, seconds=seconds, on_frame=frame, clock=clock, sleep=sleep)
-    except KeyboardInterrupt:
-        interrupted = True
-    elapsed = clock() - start
-    expected = int(math.floor(seconds * engine.rate + 1e-6))
-    if interrupted:
-        expected = min(expected, int(math.floor(elapsed * engine.rate + 1e-6)))
-    return RecordResult(
-        frames=frames,
-        expected=expected,
-        events=engine.stats.events - events0,
-        late_frames=engine.stats.late_frames - late0,
-        elapsed=elapsed,
-        interrupted=interrupted,
-        latency=engine.stats.summary(),
-        journal=writer.stats,
-    )

@@ -15,7 +15,8 @@ import pytest
 pygame = pytest.importorskip("pygame")
 
 from devices import gamepad  # noqa: E402
-from devices.base import STATUS, ControlEvent, DeviceError, EventQueue, parse_spec  # noqa: E402
+from devices.base import DeviceError, parse_spec  # noqa: E402
+from devices.events import STATUS, ControlEvent, EventQueue  # noqa: E402
 
 SDL_INIT_JOYSTICK = 0x200
 TYPE_UNKNOWN, TYPE_GAMECONTROLLER = 0, 1

@@ -14,7 +14,8 @@ from pathlib import Path
 import pytest
 
 from devices import hid_device
-from devices.base import STATUS, ControlEvent, DeviceError, EventQueue, parse_spec
+from devices.base import DeviceError, parse_spec
+from devices.events import STATUS, ControlEvent, EventQueue
 from devices.hid_report import (
     ProfileError,
     ReportDecoder,

@@ -7,16 +7,8 @@ import numpy as np
 import pytest
 
 import devices
-from devices.base import (
-    STATUS,
-    ControlEvent,
-    Device,
-    DeviceDisconnected,
-    DeviceError,
-    EventQueue,
-    match_name,
-    parse_spec,
-)
+from devices.base import Device, DeviceDisconnected, DeviceError, match_name, parse_spec
+from devices.events import STATUS, ControlEvent, EventQueue
 from devices.replay import read_log
 from devices.sim import load_script
 

@@ -63,13 +63,13 @@ def test_bad_device_and_mapping_are_one_line_errors(tmp_path):
 @pytest.fixture
 def window(xvfb):
     from puppet.live.rig import LiveRig
-    from puppet.live.stage import load_session
+    from puppet.live.stage import open_stage
     from puppet.studio.window import StudioWindow
 
     made = []
 
     def make(specs, mapping):
-        ses = load_session()
+        ses = open_stage()
         rig = LiveRig(ses.model, specs, mapping, wait=True)
         w = StudioWindow(ses.model, ses.new_face, ses.scores, ses.rate, vsync=False, rig=rig)
         made.append(w)

@@ -2,27 +2,19 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import subprocess
-import sys
-import types
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from puppet.export.exports import (
-    EXPORT_FORMATS,
-    add_export_command,
-    build_gltf,
-    check_model,
-    export_take,
-    is_uniform,
-    sample_take,
-    take_capture,
-)
+from puppet.cli.main import main as cli_main
+from puppet.export import EXPORT_FORMATS, export_take
+from puppet.export.gltf import build_gltf
+from puppet.export.markers import take_capture
+from puppet.export.sampling import check_model, is_uniform, sample_take
 from puppet.takes.take import Take
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
@@ -283,55 +275,44 @@ def test_a_take_of_another_model_is_refused_naming_both(model, take, tmp_path):
 # ---------------------------------------------------------------------------------------------------- command
 @pytest.fixture
 def export_cli(model, tmp_path):
-    """``facepuppet export`` on its own parser, a saved model, and a stand-in for puppet.journal's load_take."""
+    """``facepuppet export`` through the real command line, with a saved model; returns (exit status, stderr)."""
     model_path = tmp_path / "model.npz"
     model.save(model_path)
-    parser = argparse.ArgumentParser(prog="facepuppet")
-    add_export_command(parser.add_subparsers(dest="command", required=True))
 
     def run(*argv: str) -> int:
-        args = parser.parse_args(["export", *argv, "--model", str(model_path)])
-        return args.func(args)
+        return cli_main(["export", *argv, "--model", str(model_path)])
 
     return run
 
 
-def _fake_journal(monkeypatch, take: Take) -> None:
-    journal = types.ModuleType("puppet.takes.journal")
-    journal.load_take = lambda path: take.copy()
-    monkeypatch.setitem(sys.modules, "puppet.takes.journal", journal)
+def test_export_command_writes_the_file(export_cli, take, tmp_path):
+    from puppet.takes.journal import write_take
 
-
-def test_export_command_writes_the_file(export_cli, take, tmp_path, monkeypatch):
-    _fake_journal(monkeypatch, take)
-    src = tmp_path / "take1.take"
-    src.write_bytes(b"")
+    src = write_take(take, tmp_path / "take1.take")
     out = tmp_path / "take1.glb"
     assert export_cli(str(src), "--to", str(out), "--levels", "1") == 0
-    assert out.stat().st_size > 0
+    assert out.read_bytes()[:4] == b"glTF"
     out = tmp_path / "take1.csv"
     assert export_cli(str(src), "--to", str(out)) == 0
     assert len(out.read_text().splitlines()) == take.n_frames + 1
 
 
-def test_export_command_errors_are_one_clear_line(export_cli, model, take, tmp_path, monkeypatch):
-    from puppet.cli.main import CLIError
+def test_export_command_errors_are_one_clear_line(export_cli, model, take, tmp_path, capsys):
+    from puppet.takes.journal import write_take
 
-    src = tmp_path / "take1.take"
-    src.write_bytes(b"")
-    monkeypatch.setitem(sys.modules, "puppet.takes.journal", None)  # as if puppet/journal.py did not exist
-    with pytest.raises(CLIError, match="puppet.takes.journal"):
-        export_cli(str(src), "--to", str(tmp_path / "out.csv"))
+    assert export_cli(str(tmp_path / "nosuch.take"), "--to", str(tmp_path / "out.csv")) == 2
+    assert "nosuch.take: no such take" in capsys.readouterr().err
     other = take.copy()
     other.metadata["model_sha256"] = "f" * 64
-    _fake_journal(monkeypatch, other)
-    with pytest.raises(CLIError) as info:
-        export_cli(str(src), "--to", str(tmp_path / "out.csv"))
-    assert "f" * 64 in str(info.value) and model.hash() in str(info.value)
-    with pytest.raises(CLIError, match=r"\.glb"):
-        export_cli(str(src), "--to", str(tmp_path / "out.obj"))
-    with pytest.raises(CLIError, match="no such take"):
-        export_cli(str(tmp_path / "missing.take"), "--to", str(tmp_path / "out.csv"))
+    src = write_take(other, tmp_path / "other.take")
+    assert export_cli(str(src), "--to", str(tmp_path / "out.csv")) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("facepuppet: error: ")
+    assert "f" * 64 in err and model.hash() in err
+    assert export_cli(str(src), "--to", str(tmp_path / "out.xyz")) == 2
+    assert "unknown export format '.xyz'" in capsys.readouterr().err
+    assert export_cli(str(src), "--to", str(tmp_path / "out.obj")) == 2
+    assert ".glb" in capsys.readouterr().err
 
 
 def test_a_retargeted_mesh_face_exports_as_its_own_mesh(model, tmp_path):

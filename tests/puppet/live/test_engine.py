@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from devices.base import ControlEvent
+from devices.events import ControlEvent
 from puppet.face.model import FaceModel
 from puppet.live.engine import Engine
 from puppet.live.mapping import parse_mapping

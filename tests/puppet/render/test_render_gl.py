@@ -142,7 +142,7 @@ def test_update_face_reuploads_the_basis(gl, model):
 
 
 def test_camera_orbit_zoom_reset_and_projection():
-    from puppet.render.gl import Camera
+    from puppet.render.camera import Camera
 
     cam = Camera.framing([-60, -80, 50], [60, 80, 120], aspect=1.0, yaw=0.0, pitch=0.0)
     home = cam.view().copy()

@@ -23,10 +23,10 @@ def _mesh_face(model: FaceModel, path: Path, landmarks) -> FaceModel:
 def _change(model: FaceModel, face: FaceModel, moving: int, still: int) -> tuple[float, float]:
     """Mean pixel change around two vertices between the most closed and the most open frame of a take: the
     default capture's own performance, played through the model onto the mesh."""
-    from puppet.live.stage import load_session
+    from puppet.live.stage import open_stage
     from puppet.render.offscreen import OffscreenStudio
 
-    take = load_session().scores
+    take = open_stage().scores
     assert take.shape[1] == face.k
     closed, opened = take[int(np.argmin(take[:, 0]))], take[int(np.argmax(take[:, 0]))]
     with OffscreenStudio((320, 320), left=face, samples=0) as studio:

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from puppet.face.model import FaceModel
-from puppet.live.stage import playback_frames
-from puppet.studio.state import Playback, StudioState
+from puppet.live.playback import Playback, playback_frames
+from puppet.studio.state import StudioState
 from puppet.studio.ui import Layout
 
 

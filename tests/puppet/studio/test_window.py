@@ -11,10 +11,10 @@ from puppet.capture.layout import DEFAULT_LAYOUT
 @pytest.fixture(scope="module")
 def win(xvfb, tmp_path_factory):
     pygame = pytest.importorskip("pygame")
-    from puppet.live.stage import load_session
+    from puppet.live.stage import open_stage
     from puppet.studio.window import StudioWindow
 
-    ses = load_session()
+    ses = open_stage()
     ticks = iter(np.arange(0, 10_000, 1 / 60))
     w = StudioWindow(
         ses.model,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from devices.base import ControlEvent
+from devices.events import ControlEvent
 from puppet.takes.edits import blend, from_poses, resample, retime, smooth, trim
 from puppet.takes.take import Take
 

@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from devices.base import ControlEvent
+from devices.events import ControlEvent
 from puppet.takes.journal import (
     JournalError,
     JournalWriter,

@@ -27,10 +27,10 @@ MAPPING = "mappings/sim_default.toml"
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory) -> Path:
     """The session's default model, saved, so recorders start without fitting it again."""
-    from puppet.live.stage import load_session
+    from puppet.live.stage import open_stage
 
     path = tmp_path_factory.mktemp("model") / "model.npz"
-    load_session().model.save(path)
+    open_stage().model.save(path)
     return path
 
 

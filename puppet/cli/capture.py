@@ -1,0 +1,141 @@
+"""Commands on captures: analyze, convert, synth."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from puppet.cli.common import console, default_capture, stages
+from puppet.errors import UsageError
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """Fit the PCA face of a capture and report what each component does."""
+    from rich.table import Table
+
+    from puppet.capture.formats import read_capture
+    from puppet.face.fit import build_model, describe, scores
+
+    path = Path(args.file) if args.file else default_capture()
+    size = path.stat().st_size if path.is_file() else 0
+    con = console()
+    with stages(args.progress or size > 2_000_000, 4) as step:
+        step("reading")
+        cap = read_capture(path, args.format)
+        step("cleaning")
+        rigid = args.rigid.split(",") if args.rigid else None
+        try:
+            model, result = build_model(
+                cap,
+                k=args.k,
+                variance=args.variance,
+                do_clean=not args.no_fill,
+                stabilise_head=not args.no_stabilise,
+                rigid=rigid,
+            )
+        except ValueError as exc:
+            raise UsageError(f"{path}: {exc}") from None
+        step("describing")
+        readings = describe(model, min(args.show, model.k))
+        sc = scores(model, result.capture)
+    con.print(
+        f"[bold]{path.name}[/]: {cap.n_frames} frames, {cap.n_markers} markers, {cap.rate:g} fps, {cap.units}"
+    )
+    con.print(f"filled: {result.fill.summary()}")
+    for name, (ngaps, nframes) in sorted(result.fill.by_marker().items()):
+        methods = sorted({g.method for g in result.fill.gaps if g.marker == name})
+        con.print(f"  {name}: {ngaps} gap(s), {nframes} frame(s), {'/'.join(methods)}")
+    if result.stabilised_on:
+        con.print(f"head stabilised on: {', '.join(result.stabilised_on)}")
+    else:
+        con.print("head not stabilised")
+    table = Table(title=f"{model.k} components explain {model.explained_variance_ratio.sum() * 100:.2f}%")
+    for col in ("PC", "variance %", "cumulative %", f"sigma ({cap.units})"):
+        table.add_column(col, justify="right")
+    cum = np.cumsum(model.explained_variance_ratio)
+    for i in range(model.k):
+        table.add_row(
+            str(i + 1),
+            f"{model.explained_variance_ratio[i] * 100:.2f}",
+            f"{cum[i] * 100:.2f}",
+            f"{model.stddev[i]:.3f}",
+        )
+    con.print(table)
+    for r in readings:
+        tops = ", ".join(f"{n} {d:.1f} {direction}" for n, d, direction in r.top_markers)
+        con.print(f"[bold]PC{r.index}[/] ({r.variance_ratio * 100:.1f}%): {r.reading}")
+        con.print(f"    moves most ({cap.units} per sigma): {tops}")
+    if args.output:
+        model.save(args.output)
+        con.print(f"model written to {args.output}")
+    if args.plot:
+        from puppet.face.plot import plot_model
+
+        plot_model(model, args.plot, n_components=min(4, model.k))
+        con.print(f"plot written to {args.plot}")
+    if args.scores:
+        times = result.capture.times
+        with open(args.scores, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["frame", "time"] + [f"pc{i + 1}" for i in range(model.k)])
+            for f in range(len(sc)):
+                w.writerow([f, f"{times[f]:.6f}"] + [f"{v:.6f}" for v in sc[f]])
+        con.print(f"scores written to {args.scores}")
+    return 0
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    """Convert a capture between formats."""
+    from puppet.capture.formats import read_capture, write_capture
+
+    cap = read_capture(args.input, args.from_format)
+    write_capture(cap, args.output, args.to_format)
+    console().print(f"{args.input} -> {args.output}: {cap.n_frames} frames, {cap.n_markers} markers")
+    return 0
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    """Write a synthetic capture from the articulated face rig (the embedded default comes from here)."""
+    from puppet.capture.formats import write_capture
+    from puppet.capture.synth import synthesize
+
+    cap, _ = synthesize(n_frames=args.frames, rate=args.rate, seed=args.seed)
+    write_capture(cap, args.output, args.format)
+    console().print(f"{args.output}: {cap.n_frames} synthetic frames at {cap.rate:g} fps (seed {args.seed})")
+    return 0
+
+
+def add_commands(sub) -> None:
+    """Register this group's subcommands."""
+    a = sub.add_parser("analyze", help="fit the PCA face of a capture and say what each component does")
+    a.add_argument("file", nargs="?", help="capture file (default: the embedded synthetic capture)")
+    a.add_argument("-o", "--output", metavar="MODEL.npz", help="write the face model")
+    a.add_argument("--plot", metavar="PNG", help="scree plot and leading components drawn on the mean face")
+    a.add_argument("--scores", metavar="CSV", help="each frame's coefficients (frame,time,pc1..pck, in sigma)")
+    a.add_argument("--format", help="capture format when the extension does not say (text, trc, c3d, csv, ...)")
+    a.add_argument("-k", type=int, help="number of components (default: enough for --variance)")
+    a.add_argument("--variance", type=float, default=0.99, help="variance fraction to keep (default 0.99)")
+    a.add_argument("--rigid", help="comma-separated rigid markers for head stabilisation")
+    a.add_argument("--no-stabilise", action="store_true", help="keep head motion in the data")
+    a.add_argument("--no-fill", action="store_true", help="do not fill gaps (fails when markers are missing)")
+    a.add_argument("--show", type=int, default=5, help="components to describe (default 5)")
+    a.add_argument("--progress", action="store_true", help="show a progress bar even for small files")
+    a.set_defaults(func=cmd_analyze)
+
+    c = sub.add_parser("convert", help="convert a capture between file formats")
+    c.add_argument("input")
+    c.add_argument("output")
+    c.add_argument("--from", dest="from_format", help="input format when the extension does not say")
+    c.add_argument("--to", dest="to_format", help="output format when the extension does not say")
+    c.set_defaults(func=cmd_convert)
+
+    s = sub.add_parser("synth", help="write a synthetic capture from the face rig")
+    s.add_argument("-o", "--output", required=True, help="output capture file (.trc, .c3d, .csv, .txt)")
+    s.add_argument("--frames", type=int, default=2000)
+    s.add_argument("--rate", type=float, default=15.0)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--format", help="output format when the extension does not say")
+    s.set_defaults(func=cmd_synth)

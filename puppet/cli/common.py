@@ -1,0 +1,99 @@
+"""What every group of commands shares: the console, progress, option types and opening the stage and the rig."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from puppet.errors import UsageError
+from puppet.progress import progress
+
+
+def console():
+    """The console every command prints to (no syntax highlighting of numbers and paths)."""
+    from rich.console import Console
+
+    return Console(highlight=False)
+
+
+@contextmanager
+def stages(enabled: bool, total: int) -> Iterator:
+    """A progress bar over the named stages of a long job (hidden for small inputs); yields ``step(label)``."""
+    with progress(total, "starting", enabled=enabled, transient=True) as bar:
+        first = [True]
+
+        def step(label: str) -> None:
+            if not first[0]:
+                bar.advance()
+            first[0] = False
+            bar.stage(label)
+
+        yield step
+        bar.update(total)
+
+
+def default_capture() -> Path:
+    from puppet.resources import default_capture_path
+
+    return default_capture_path()
+
+
+def size_arg(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 1280x720, got {text!r}") from None
+    if w < 16 or h < 16:
+        raise argparse.ArgumentTypeError(f"size {text!r} is too small")
+    return w, h
+
+
+def coeff_arg(text: str, k: int) -> np.ndarray:
+    try:
+        c = np.array([float(v) for v in text.split(",")], dtype=np.float32)
+    except ValueError:
+        raise UsageError(f"--coeffs must be comma-separated numbers, got {text!r}") from None
+    full = np.zeros(k, dtype=np.float32)
+    full[: min(len(c), k)] = c[:k]
+    return full
+
+
+def render_error(exc: Exception) -> UsageError:
+    return UsageError(f"cannot render: {exc}")
+
+
+def add_stage_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--capture", metavar="FILE", help="capture to play (default: the embedded synthetic capture)")
+    p.add_argument("--model", metavar="MODEL.npz", help="face model (default: fitted from the capture)")
+    p.add_argument("--face", metavar="FACE.npz", help="the new face on the right (default: the shipped fox)")
+    p.add_argument("--format", help="capture format when the extension does not say")
+    p.add_argument("--size", type=size_arg, default=(1280, 720), help="pixels, WIDTHxHEIGHT (default 1280x720)")
+    p.add_argument("--levels", type=int, default=3, help="surface subdivision level (default 3)")
+
+
+def stage_from(args: argparse.Namespace):
+    """The stage the session options name (``--capture``, ``--model``, ``--face``, ``--format``)."""
+    from puppet.live.stage import open_stage
+
+    return open_stage(args.capture, args.model, args.face, args.format)
+
+
+def rig_from(args: argparse.Namespace, model):
+    """The devices and mapping of a live command: --device/--mapping, else what is connected, else the keyboard."""
+    from puppet.live.rig import LiveRig, default_devices, shipped_mapping
+
+    specs = list(args.device or [])
+    mapping = args.mapping
+    if not specs:
+        specs, found, said = default_devices()
+        mapping = mapping or found
+        console().print(said)
+    if mapping is None:
+        mapping = shipped_mapping(specs[0])
+        if mapping is None:
+            raise UsageError(f"no mapping for {specs[0]}: give --mapping FILE (facepuppet learn writes one)")
+    return LiveRig(model, specs, mapping, rate=args.rate, wait=True)

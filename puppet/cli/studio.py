@@ -1,0 +1,191 @@
+"""The studio and its pictures: perform (the window, or a video headless) and render."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from puppet.cli.common import add_stage_args, coeff_arg, console, render_error, rig_from, stage_from
+from puppet.errors import UsageError
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    """Render a PNG of one frame or coefficient vector, or an MP4 of the whole capture, with no window."""
+    from puppet.live.playback import playback_frames
+    from puppet.render.offscreen import OffscreenStudio, RenderError
+
+    out = Path(args.output)
+    ses = stage_from(args)
+    if args.window:
+        return _render_window(args, ses, out)
+    model = ses.model
+    right = None if args.single else ses.new_face
+    try:
+        with OffscreenStudio(args.size, left=model, right=right, levels=args.levels) as studio:
+            if out.suffix.lower() == ".mp4":
+                frames = playback_frames(ses.scores, ses.rate, args.fps, args.seconds)
+                frames = model.clamp(frames)
+                studio.render_video(out, frames, fps=args.fps, mode=args.mode, markers=args.markers)
+                console().print(
+                    f"{out}: {len(frames)} frames at {args.fps:g} fps ({len(frames) / args.fps:.2f} s)"
+                )
+            else:
+                if args.coeffs:
+                    c = coeff_arg(args.coeffs, model.k)
+                else:
+                    if not 0 <= args.frame < len(ses.scores):
+                        raise UsageError(f"--frame {args.frame} is outside the capture (0..{len(ses.scores) - 1})")
+                    c = ses.scores[args.frame]
+                c = model.clamp(c)
+                studio.save_png(out, c, mode=args.mode, markers=args.markers)
+                console().print(f"{out}: coefficients {', '.join(f'{v:+.2f}' for v in c)}")
+    except RenderError as exc:
+        raise render_error(exc) from None
+    return 0
+
+
+def _render_window(args: argparse.Namespace, ses, out: Path) -> int:
+    """The whole studio window (panel, both faces, status line) drawn offscreen to a PNG or an MP4."""
+    from PIL import Image
+
+    from puppet.render.offscreen import RenderError
+    from puppet.studio.window import StudioWindow
+
+    try:
+        win = StudioWindow(
+            ses.model, ses.new_face, ses.scores, ses.rate, size=args.size, levels=args.levels, offscreen=True,
+            clock=lambda: 0.0,
+        )  # fmt: skip
+    except RenderError as exc:
+        raise render_error(exc) from None
+    try:
+        win.state.playback.seek(args.frame)
+        if args.coeffs:
+            for i, v in enumerate(coeff_arg(args.coeffs, ses.model.k)):
+                if v:
+                    win.state.set_slider(i, float(v))
+        win.show_markers = args.markers
+        if args.mode == "wire":
+            win.draw_mode = 1
+        if out.suffix.lower() == ".mp4":
+            import imageio_ffmpeg
+
+            n = int(round((args.seconds or ses.scores.shape[0] / ses.rate) * args.fps))
+            w, h = win.size
+            writer = imageio_ffmpeg.write_frames(
+                str(out), (w, h), fps=args.fps, codec="libx264", pix_fmt_out="yuv420p", quality=8,
+                macro_block_size=2, ffmpeg_log_level="error",
+            )  # fmt: skip
+            writer.send(None)
+            win.state.toggle_play()
+            for _ in range(n):
+                writer.send(np.ascontiguousarray(win.snapshot(dt=1.0 / args.fps)))
+            writer.close()
+            console().print(f"{out}: the studio window, {n} frames at {args.fps:g} fps")
+        else:
+            Image.fromarray(win.snapshot()).save(out, format="PNG")
+            console().print(f"{out}: the studio window at frame {win.state.playback.frame}")
+    finally:
+        win.close()
+    return 0
+
+
+def cmd_perform(args: argparse.Namespace) -> int:
+    """Open the studio window (or, with --headless, render the capture's playback to a video)."""
+    if args.headless:
+        if not args.output:
+            raise UsageError("--headless renders to a file: give -o FILE.mp4")
+        args.single = False
+        args.window = False
+        args.frame = 0
+        args.coeffs = None
+        if args.seconds is None:
+            args.seconds = 10.0
+        return cmd_render(args)
+    import os
+
+    from puppet.studio.window import StudioWindow
+
+    ses = stage_from(args)
+    _offer_recovery(args.library)
+    rig = rig_from(args, ses.model)
+    if (
+        not os.environ.get("DISPLAY")
+        and not os.environ.get("WAYLAND_DISPLAY")
+        and sys.platform.startswith("linux")
+    ):
+        rig.close()
+        raise UsageError("no display: run with --headless --seconds S -o FILE.mp4, or start an X server (Xvfb)")
+    try:
+        win = StudioWindow(
+            ses.model, ses.new_face, ses.scores, ses.rate, size=args.size, levels=args.levels,
+            face_path=args.face or "new_face.npz", rig=rig, library=args.library,
+        )  # fmt: skip
+    except Exception as exc:  # pygame.error and GL context errors carry no common base
+        rig.close()
+        raise UsageError(f"cannot open the studio window: {exc}") from None
+    try:
+        if not args.paused:
+            win.state.toggle_play()
+        win.run(seconds=args.seconds)
+    finally:
+        win.close()
+    return 0
+
+
+def _offer_recovery(library: str) -> None:
+    """After a crash, say which takes were left unfinished, and recover them when the user agrees."""
+    from puppet.takes.library import TakeLibrary
+
+    lib = TakeLibrary(library)
+    left = lib.unfinished()
+    if not left:
+        return
+    con = console()
+    names = ", ".join(getattr(t, "slate", str(t)) for t in left)
+    con.print(f"[yellow]{len(left)} take(s) in {library}/ were not finished (a crash?): {names}[/]")
+    answer = "n"
+    if sys.stdin is not None and sys.stdin.isatty():
+        answer = input("recover them now? [Y/n] ").strip().lower() or "y"
+    if answer.startswith("y"):
+        for t in left:
+            take = lib.recover(getattr(t, "path", t))
+            con.print(f"  {take.slate or t}: {take.n_frames} frames recovered")
+    else:
+        con.print(f"  run `facepuppet recover --library {library}` to bring them back")
+
+
+def add_commands(sub) -> None:
+    """Register this group's subcommands."""
+    r = sub.add_parser("render", help="render a PNG of one frame, or an MP4 of the capture, with no window")
+    r.add_argument("-o", "--output", required=True, metavar="OUT.png|OUT.mp4")
+    add_stage_args(r)
+    r.add_argument("--frame", type=int, default=0, help="capture frame for a PNG (default 0)")
+    r.add_argument("--coeffs", help="coefficients in sigma for a PNG, comma-separated (pc1,pc2,...)")
+    r.add_argument("--seconds", type=float, help="length of an MP4 (default: the whole capture)")
+    r.add_argument("--fps", type=float, default=30.0, help="frame rate of an MP4 (default 30)")
+    r.add_argument("--mode", choices=("surface", "wire"), default="surface")
+    r.add_argument("--markers", action="store_true", help="overlay the markers and wireframe on the surface")
+    r.add_argument("--single", action="store_true", help="only the captured face, not the new face beside it")
+    r.add_argument("--window", action="store_true", help="the whole studio window: panel, both faces, status")
+    r.set_defaults(func=cmd_render)
+
+    f = sub.add_parser("perform", help="the studio window: play the capture, vary the components, edit a face")
+    add_stage_args(f)
+    f.add_argument("--headless", action="store_true", help="no window: render the playback to -o FILE.mp4")
+    f.add_argument("-o", "--output", metavar="FILE.mp4", help="with --headless, the video to write")
+    f.add_argument("--seconds", type=float, help="stop after this long (headless default: 10)")
+    f.add_argument("--fps", type=float, default=30.0, help="with --headless, the video's frame rate")
+    f.add_argument(
+        "--device", action="append", metavar="SPEC", help="a controller (repeatable), e.g. midi://nanoKONTROL2"
+    )
+    f.add_argument("--mapping", metavar="FILE", help="the mapping file (default: the device's shipped mapping)")
+    f.add_argument("--rate", type=float, default=60.0, help="frame rate of the control engine (default 60)")
+    f.add_argument("--paused", action="store_true", help="start with the capture paused (Space plays)")
+    f.add_argument("--library", default="takes", help="take library folder for recordings (default takes/)")
+    f.add_argument("--mode", choices=("surface", "wire"), default="surface", help=argparse.SUPPRESS)
+    f.add_argument("--markers", action="store_true", help=argparse.SUPPRESS)
+    f.set_defaults(func=cmd_perform)
