@@ -19,6 +19,7 @@ import numpy as np
 
 from devices.base import Device, DeviceError, DeviceInfo, DeviceSpec
 from devices.events import Clock, ControlEvent, EventQueue
+from puppet.resources import resolve
 
 SCRIPT_VERSION = 1
 WAVES = ("sine", "triangle", "square", "saw", "ramp", "steps", "noise", "constant")
@@ -187,7 +188,7 @@ class SimDevice(Device):
 
     def __init__(self, spec: DeviceSpec, events: EventQueue, clock: Clock = time.monotonic) -> None:
         super().__init__(spec, events, clock, name=f"sim:{Path(spec.target).stem}")
-        self.script = load_script(spec.target)
+        self.script = load_script(resolve("script", spec.target))
         self._t0 = 0.0
         self._n = 0
         self._wake = threading.Event()

@@ -45,9 +45,11 @@ def progress(
     unit: str = "",
     transient: bool = False,
     console: object | None = None,
+    complete: bool = True,
 ) -> Iterator[Progress]:
     """A progress bar over ``total`` steps named ``label`` (``verb`` before it, ``unit`` after the count), on
-    stderr unless a rich ``console`` is given; with ``enabled`` False, an inert :class:`Progress`."""
+    stderr unless a rich ``console`` is given; with ``enabled`` False, an inert :class:`Progress`. With
+    ``complete`` the bar shows the job done when the block ends normally (a job of stages never counts its last)."""
     if not enabled:
         yield Progress()
         return
@@ -63,3 +65,5 @@ def progress(
     with RichProgress(*columns, console=console or Console(stderr=True), transient=transient) as bar:
         task = bar.add_task(label, total=total)
         yield Progress(bar, task)
+        if complete:
+            bar.update(task, completed=total)

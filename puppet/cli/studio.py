@@ -6,14 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from puppet.cli.common import add_stage_args, coeff_arg, console, render_error, rig_from, stage_from
 from puppet.errors import UsageError
 
 
 def cmd_render(args: argparse.Namespace) -> int:
     """Render a PNG of one frame or coefficient vector, or an MP4 of the whole capture, with no window."""
+    from puppet.export.video import render_video
     from puppet.live.playback import playback_frames
     from puppet.render.offscreen import OffscreenStudio, RenderError
 
@@ -28,7 +27,7 @@ def cmd_render(args: argparse.Namespace) -> int:
             if out.suffix.lower() == ".mp4":
                 frames = playback_frames(ses.scores, ses.rate, args.fps, args.seconds)
                 frames = model.clamp(frames)
-                studio.render_video(out, frames, fps=args.fps, mode=args.mode, markers=args.markers)
+                render_video(studio, out, frames, fps=args.fps, mode=args.mode, markers=args.markers)
                 console().print(
                     f"{out}: {len(frames)} frames at {args.fps:g} fps ({len(frames) / args.fps:.2f} s)"
                 )
@@ -71,19 +70,17 @@ def _render_window(args: argparse.Namespace, ses, out: Path) -> int:
         if args.mode == "wire":
             win.draw_mode = 1
         if out.suffix.lower() == ".mp4":
-            import imageio_ffmpeg
+            from puppet.export.video import VideoWriter
+            from puppet.progress import progress
 
             n = int(round((args.seconds or ses.scores.shape[0] / ses.rate) * args.fps))
-            w, h = win.size
-            writer = imageio_ffmpeg.write_frames(
-                str(out), (w, h), fps=args.fps, codec="libx264", pix_fmt_out="yuv420p", quality=8,
-                macro_block_size=2, ffmpeg_log_level="error",
-            )  # fmt: skip
-            writer.send(None)
             win.state.toggle_play()
-            for _ in range(n):
-                writer.send(np.ascontiguousarray(win.snapshot(dt=1.0 / args.fps)))
-            writer.close()
+            with VideoWriter(out, win.size, args.fps) as writer, progress(
+                n, out.name, verb="rendering", unit="frames"
+            ) as bar:
+                for _ in range(n):
+                    writer.write(win.snapshot(dt=1.0 / args.fps))
+                    bar.advance()
             console().print(f"{out}: the studio window, {n} frames at {args.fps:g} fps")
         else:
             Image.fromarray(win.snapshot()).save(out, format="PNG")

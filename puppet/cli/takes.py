@@ -62,7 +62,7 @@ def cmd_record(args: argparse.Namespace) -> int:
             markup=False,
             soft_wrap=True,
         )
-        with progress(expected, slate, unit="frames", console=con) as bar:
+        with progress(expected, slate, unit="frames", console=con, complete=False) as bar:
             every = max(1, int(args.rate // 10))
 
             def on_frame(n: int, _t: float) -> None:

@@ -4,10 +4,86 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from puppet.export.sampling import check_model, frames_at
 from puppet.face.faces import default_new_face
 from puppet.face.model import FaceModel
 from puppet.takes.take import Take
+
+
+class VideoWriter:
+    """The one H.264 encoder (imageio-ffmpeg's ffmpeg, yuv420p): RGB frames in, an MP4 out.
+
+    Odd sizes are padded by one pixel at the edge (4:2:0 needs even sizes); ``-bitexact`` makes the same frames
+    the same file. Use as a context manager, or call :meth:`close`.
+    """
+
+    def __init__(self, path: str | Path, size: tuple[int, int], fps: float, quality: float = 8.0) -> None:
+        import imageio_ffmpeg
+
+        if fps <= 0:
+            raise ValueError(f"fps must be positive, got {fps}")
+        self.path = Path(path)
+        self.size = (int(size[0]), int(size[1]))
+        w, h = self.size
+        self.padded = (w + w % 2, h + h % 2)
+        pw, ph = self.padded
+        block = 16 if pw % 16 == 0 and ph % 16 == 0 else 2
+        self._writer = imageio_ffmpeg.write_frames(
+            str(self.path), (pw, ph), fps=fps, codec="libx264", pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
+            quality=quality, macro_block_size=block, ffmpeg_log_level="error", output_params=["-bitexact"],
+        )  # fmt: skip
+        self._writer.send(None)
+        self.frames = 0
+
+    def write(self, image: np.ndarray) -> None:
+        """Append one (H, W, 3) uint8 frame of this writer's size."""
+        w, h = self.size
+        pw, ph = self.padded
+        if (pw, ph) != (w, h):
+            image = np.pad(image, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge")
+        self._writer.send(np.ascontiguousarray(image))
+        self.frames += 1
+
+    def close(self) -> None:
+        """Finish the file (ffmpeg writes its index)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    def __enter__(self) -> VideoWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def render_video(
+    studio,
+    path: str | Path,
+    coeff_frames: np.ndarray,
+    fps: float = 30.0,
+    progress: bool = True,
+    mode: str = "surface",
+    markers: bool = False,
+    quality: float = 8.0,
+) -> Path:
+    """Render every row of ``coeff_frames`` (N, k) with an offscreen ``studio``
+    (:class:`~puppet.render.offscreen.OffscreenStudio`) into an H.264 MP4 at ``fps``; returns the path."""
+    from puppet.progress import progress as progress_bar
+
+    frames = np.atleast_2d(np.asarray(coeff_frames, dtype=np.float64))
+    if not len(frames):
+        raise ValueError("no frames to render")
+    path = Path(path)
+    with VideoWriter(path, studio.size, fps, quality) as out, progress_bar(
+        len(frames), path.name, enabled=progress, verb="rendering", unit="frames"
+    ) as bar:
+        for c in frames:
+            out.write(studio.render(c, mode, markers))
+            bar.advance()
+    return path
 
 
 def write_mp4(
@@ -33,4 +109,4 @@ def write_mp4(
     if other is not None and other.k != model.k:
         raise ValueError(f"the right face has {other.k} components but the take's model has {model.k}")
     with OffscreenStudio(size, left=model, right=other, levels=levels) as studio:
-        return studio.render_video(path, coeffs, fps=rate, progress=progress)
+        return render_video(studio, path, coeffs, fps=rate, progress=progress)

@@ -24,6 +24,8 @@ LATENCY_FRAMES = 20_000
 
 
 MAX_RATE = 240.0
+MAX_CATCH_UP = 0.25
+"""Seconds the engine catches up at most after a stall; older steps are skipped and counted as late."""
 
 
 @dataclass
@@ -93,6 +95,9 @@ class Engine:
         self.status: dict[str, float] = {}
         self.last_values: dict[tuple[str, str], float] = {}
         self.coefficients = np.zeros(model.k, dtype=np.float32)
+        self._next_t: float | None = None
+        self._pending: list = []
+        self._last_steps: list[tuple[float, np.ndarray]] = []
 
     def step(self, events: Iterable, t: float, now: float | None = None) -> np.ndarray:
         """One frame at time ``t``: apply ``events`` (ControlEvent-like: device, control, value, t, kind) in
@@ -145,28 +150,68 @@ class Engine:
             out[i] = self.step(batch, t)
         return out
 
+    def advance(self, events: Iterable, now: float) -> list[tuple[float, np.ndarray, list]]:
+        """Advance the engine's clock to ``now`` (seconds on the devices' clock): one step per period that has
+        come due since the last, several in a slow frame and none in a fast one, each taking the events stamped
+        up to its time (later ones wait for their step). Filters therefore always see the true period, whatever
+        calls this and how often. Returns the steps made, ``(t, coefficients, events it used)``. More than
+        :data:`MAX_CATCH_UP` behind, the missed steps are skipped (counted as late) rather than rushed."""
+        self._pending.extend(events)
+        if self._next_t is None:
+            self._next_t = now
+        if now - self._next_t > MAX_CATCH_UP:
+            missed = int((now - self._next_t) / self.period)
+            self.stats.late_frames += missed
+            self._next_t += missed * self.period
+        steps = []
+        pending = self._pending
+        while self._next_t <= now + 1e-12:
+            t = self._next_t
+            if pending and pending[-1].t > t + 1e-12:
+                due = [ev for ev in pending if ev.t <= t + 1e-12]
+                self._pending = pending = [ev for ev in pending if ev.t > t + 1e-12]
+            else:
+                due, pending = pending, []
+                self._pending = pending
+            if now - t > self.period:
+                self.stats.late_frames += 1
+            steps.append((t, self.step(due, t, now), due))
+            self._next_t = t + self.period
+        shown = [(t, c) for t, c, _ in steps]
+        self._last_steps = (self._last_steps + shown)[-2:]
+        return steps
+
+    def display(self, now: float) -> np.ndarray:
+        """The coefficients to show at ``now``: the last two steps interpolated (a display faster than the
+        engine sees motion between steps), or the last step."""
+        if len(self._last_steps) < 2:
+            return self.coefficients
+        (t0, c0), (t1, c1) = self._last_steps
+        w = min(max((now - t1) / self.period, 0.0), 1.0)
+        return (c0 + (c1 - c0) * np.float32(w)).astype(np.float32) if w < 1.0 else c1
+
     def run(
         self,
         drain: Callable[[], list],
         seconds: float | None = None,
-        on_frame: Callable[[float, np.ndarray], bool | None] | None = None,
+        on_frame: Callable[[float, np.ndarray, list], bool | None] | None = None,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
     ) -> FrameStats:
-        """The live loop: every period, drain the device queue, step, and hand the frame to ``on_frame``
-        (which may return False to stop). A frame that starts a whole period late is counted, and the loop
-        skips ahead instead of rushing to catch up."""
+        """The headless loop: sleep until the next step is due, then :meth:`advance` to the clock and hand each
+        step to ``on_frame(t, coefficients, events used)`` (which may return False to stop). ``seconds`` of steps are made from one period
+        after the start."""
         start = clock()
-        next_t = start + self.period
-        while seconds is None or next_t - start <= seconds + 1e-9:
+        self._next_t = start + self.period
+        end = None if seconds is None else start + seconds + 1e-9
+        while end is None or self._next_t <= end:
             now = clock()
-            if now < next_t:
-                sleep(next_t - now)
-            elif now - next_t > self.period:
-                self.stats.late_frames += 1
-                next_t = now
-            c = self.step(drain(), next_t, clock())
-            if on_frame is not None and on_frame(next_t, c) is False:
-                break
-            next_t += self.period
+            if now < self._next_t:
+                sleep(self._next_t - now)
+                now = max(clock(), self._next_t)
+            if end is not None:
+                now = min(now, end)
+            for t, c, used in self.advance(drain(), now):
+                if on_frame is not None and on_frame(t, c, used) is False:
+                    return self.stats
         return self.stats

@@ -16,7 +16,7 @@ import numpy as np
 from puppet.face.model import FaceModel
 from puppet.live.engine import Engine
 from puppet.live.mapping import Mapping, load_mapping
-from puppet.resources import mappings_dir
+from puppet.resources import mappings_dir, resolve
 
 
 @dataclass(frozen=True)
@@ -77,7 +77,7 @@ class LiveRig:
         import devices
 
         if not isinstance(mapping, Mapping):
-            mapping = load_mapping(mapping, k=model.k)
+            mapping = load_mapping(resolve("mapping", mapping), k=model.k)
         self.mapping = mapping
         self.events = devices.EventQueue()
         self.clock = clock
@@ -87,6 +87,7 @@ class LiveRig:
         self.log: list = []
         self.keep_log = False
         self.last_events: list = []
+        self.last_steps: list = []
         try:
             for spec in specs:
                 self.devices.append(devices.open_device(spec, self.events, clock, wait=wait))
@@ -104,14 +105,16 @@ class LiveRig:
         """(k,) bool: the driven components whose controls have sent a value (the rest follow playback)."""
         return self.engine.driven & self.engine.state.active
 
-    def poll(self, t: float | None = None) -> np.ndarray:
-        """Drain the queue and step the engine once; returns the (k,) coefficients."""
+    def poll(self, now: float | None = None) -> np.ndarray:
+        """Drain the queue and advance the engine to the clock (as many steps as have come due); returns the
+        (k,) coefficients to show now, interpolated between the last two steps."""
         events = self.events.drain()
         self.last_events = events
         if self.keep_log:
             self.log.extend(events)
-        now = self.clock()
-        return self.engine.step(events, now if t is None else t, now)
+        now = self.clock() if now is None else now
+        self.last_steps = self.engine.advance(events, now)
+        return self.engine.display(now)
 
     def keyboard(self):
         """The keyboard fader box among the devices, if one is open (the window feeds it keys)."""

@@ -15,6 +15,7 @@ import moderngl
 import numpy as np
 
 from puppet.capture.layout import FaceLayout
+from puppet.errors import FacepuppetError
 from puppet.face.model import FaceModel
 from puppet.render.camera import Camera
 from puppet.render.gl import DEFAULT_BACKGROUND, MODES, FaceRenderer, Studio
@@ -26,7 +27,7 @@ EGL_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri"
 """The Debian/Ubuntu packages that give a headless EGL OpenGL (Mesa's llvmpipe where there is no GPU)."""
 
 
-class RenderError(RuntimeError):
+class RenderError(FacepuppetError, RuntimeError):
     """No OpenGL 3.3 context could be made, or a render could not be written; the message says what to do."""
 
 
@@ -199,59 +200,6 @@ class OffscreenStudio:
         Image.fromarray(self.render(coeffs, mode, markers)).save(path, format="PNG")
         return path
 
-    def render_video(
-        self,
-        path: str | Path,
-        coeff_frames: np.ndarray,
-        fps: float = 30.0,
-        progress: bool = True,
-        mode: str = "surface",
-        markers: bool = False,
-        quality: float = 8.0,
-    ) -> Path:
-        """Render every row of ``coeff_frames`` (N, k) and write an H.264 MP4 (yuv420p) at ``fps``.
-
-        Odd sizes are padded by one pixel (H.264 in 4:2:0 needs even sizes); ``progress`` shows a progress bar
-        on stderr. Returns the path.
-        """
-        import imageio_ffmpeg
-
-        frames = np.atleast_2d(np.asarray(coeff_frames, dtype=np.float64))
-        if not len(frames):
-            raise ValueError("no frames to render")
-        if fps <= 0:
-            raise ValueError(f"fps must be positive, got {fps}")
-        path = Path(path)
-        w, h = self.size
-        pw, ph = w + w % 2, h + h % 2
-        block = 16 if pw % 16 == 0 and ph % 16 == 0 else 2
-        writer = imageio_ffmpeg.write_frames(
-            str(path),
-            (pw, ph),
-            fps=fps,
-            codec="libx264",
-            pix_fmt_in="rgb24",
-            pix_fmt_out="yuv420p",
-            quality=quality,
-            macro_block_size=block,
-            ffmpeg_log_level="error",
-            output_params=["-bitexact"],
-        )
-        writer.send(None)
-        try:
-            with _progress(progress, len(frames), path.name) as advance:
-                for c in frames:
-                    img = self.render(c, mode, markers)
-                    if (pw, ph) != (w, h):
-                        img = np.pad(img, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge")
-                    writer.send(np.ascontiguousarray(img))
-                    advance()
-        except Exception:
-            writer.close()
-            raise
-        writer.close()
-        return path
-
     def release(self) -> None:
         """Free the renderers, the framebuffers and the context (when this studio made it)."""
         if self.ctx is None:
@@ -279,41 +227,3 @@ class OffscreenStudio:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
-
-
-class _progress:
-    """A rich progress bar on stderr (or nothing), used as ``with _progress(on, total, name) as advance``."""
-
-    def __init__(self, on: bool, total: int, name: str) -> None:
-        self.on, self.total, self.name = on, total, name
-        self._bar = None
-
-    def __enter__(self):
-        if not self.on:
-            return lambda: None
-        from rich.console import Console
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
-        self._bar = Progress(
-            TextColumn("[bold]rendering[/] {task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("frames"),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            console=Console(stderr=True),
-        )
-        self._bar.start()
-        task = self._bar.add_task(self.name, total=self.total)
-        return lambda: self._bar.advance(task)
-
-    def __exit__(self, *exc: object) -> None:
-        if self._bar is not None:
-            self._bar.stop()

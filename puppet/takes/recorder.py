@@ -148,20 +148,13 @@ def record(
     and events share one timeline. Ctrl+C ends the recording early and the take stays whole; the caller closes
     ``writer`` (with :meth:`RecordResult.summary`).
     """
-    pending: list = []
     period = engine.period
     rec = Recorder(writer, keep=False)
 
-    def take_drain() -> list:
-        evs = drain()
-        pending.extend(evs)
-        return evs
-
-    def frame(t: float, c: np.ndarray) -> None:
+    def frame(t: float, c: np.ndarray, used: list) -> None:
         if rec.event_offset is None:
             rec.event_offset = t - period
-        rec.frame(t - rec.event_offset, c, pending)
-        pending.clear()
+        rec.frame(t - rec.event_offset, c, used)
         if on_frame is not None:
             on_frame(rec.frames, t - rec.event_offset)
 
@@ -169,7 +162,7 @@ def record(
     start = clock()
     interrupted = False
     try:
-        engine.run(drain=take_drain, seconds=seconds, on_frame=frame, clock=clock, sleep=sleep)
+        engine.run(drain=drain, seconds=seconds, on_frame=frame, clock=clock, sleep=sleep)
     except KeyboardInterrupt:
         interrupted = True
     elapsed = clock() - start

@@ -108,7 +108,7 @@ def test_run_loop_with_an_injected_clock(model):
     def sleep(dt):
         now[0] += dt
 
-    eng.run(lambda: queue.pop() if queue else [], seconds=0.5, on_frame=lambda t, c: frames.append((t, c[1])),
+    eng.run(lambda: queue.pop() if queue else [], seconds=0.5, on_frame=lambda t, c, _used: frames.append((t, c[1])),
             clock=lambda: now[0], sleep=sleep)  # fmt: skip
     assert len(frames) == 30
     assert frames[0][1] == pytest.approx(3.0) and frames[-1][1] == pytest.approx(3.0)
@@ -124,3 +124,32 @@ def test_an_event_log_replays_bit_identically(model, tmp_path):
     log.write_text("".join(json.dumps(e.to_json()) + "\n" for e in events(seed=3)))
     runs = [Engine(model, parse_mapping(MAP), rate=120).replay(read_log(log)) for _ in range(2)]
     assert runs[0].tobytes() == runs[1].tobytes()
+
+
+@pytest.mark.parametrize("display_hz", [30.0, 60.0, 144.0, 47.3])
+def test_the_engine_owns_the_clock_whatever_the_display_rate(model, display_hz):
+    """Advancing by real elapsed time at any display rate makes the same steps, bit for bit, as a replay of the
+    same timestamped events: several steps in a slow frame, none in a fast one, each with the true period."""
+    evs = sorted(events(seed=5), key=lambda e: e.t)
+    t0, end = evs[0].t, evs[-1].t
+    reference = Engine(model, parse_mapping(MAP), rate=60).replay(evs, t0=t0 - 1 / 60)
+    eng = Engine(model, parse_mapping(MAP), rate=60)
+    steps, j, now = [], 0, t0
+    per_frame = []
+    while len(steps) < len(reference):
+        batch = []
+        while j < len(evs) and evs[j].t <= now:
+            batch.append(evs[j])
+            j += 1
+        made = eng.advance(batch, now)
+        per_frame.append(len(made))
+        steps.extend(c.copy() for _, c, _ in made)
+        now += 1.0 / display_hz
+    assert np.stack(steps[: len(reference)]).tobytes() == reference.tobytes()
+    if display_hz < 60:
+        assert max(per_frame) >= 2  # a slow display frame runs several engine steps
+    elif display_hz > 60:
+        assert 0 in per_frame  # a fast one runs none
+    else:
+        assert set(per_frame) == {1}
+    assert end > t0

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
+
+from puppet.export.video import render_video
 import pytest
 
 
@@ -45,7 +47,7 @@ def test_render_video_frames_and_duration(small, model, tmp_path):
     t = np.linspace(0, 1, n)
     frames = np.zeros((n, model.k))
     frames[:, 0] = 3 * np.sin(2 * np.pi * t)
-    path = small.render_video(tmp_path / "take.mp4", frames, fps=fps, progress=False)
+    path = render_video(small, tmp_path / "take.mp4", frames, fps=fps, progress=False)
     assert path.stat().st_size > 1000
     count, secs = imageio_ffmpeg.count_frames_and_secs(str(path))
     assert count == n
@@ -62,9 +64,9 @@ def test_render_video_frames_and_duration(small, model, tmp_path):
 
 def test_render_video_rejects_bad_input(small, model, tmp_path):
     with pytest.raises(ValueError, match="fps"):
-        small.render_video(tmp_path / "x.mp4", np.zeros((2, model.k)), fps=0, progress=False)
+        render_video(small, tmp_path / "x.mp4", np.zeros((2, model.k)), fps=0, progress=False)
     with pytest.raises(ValueError, match="no frames"):
-        small.render_video(tmp_path / "x.mp4", np.zeros((0, model.k)), progress=False)
+        render_video(small, tmp_path / "x.mp4", np.zeros((0, model.k)), progress=False)
 
 
 def test_context_error_names_the_egl_packages(monkeypatch):
