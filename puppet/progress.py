@@ -49,7 +49,7 @@ def progress(
 ) -> Iterator[Progress]:
     """A progress bar over ``total`` steps named ``label`` (``verb`` before it, ``unit`` after the count), on
     stderr unless a rich ``console`` is given; with ``enabled`` False, an inert :class:`Progress`. With
-    ``complete`` the bar shows the job done when the block ends normally (a job of stages never counts its last)."""
+    ``complete`` the bar shows the job done when the block ends normally (stages never count their last)."""
     if not enabled:
         yield Progress()
         return

@@ -1,14 +1,71 @@
-"""Shared fixtures: a real X server (Xvfb) for the window tests."""
+"""Shared fixtures: a real X server (Xvfb) for the window tests; the ``system`` marker put on the tests that need
+a real part of the system (``pytest -m "not system"`` runs the fast unit tests, ``pytest -m system`` the rest)."""
 
 from __future__ import annotations
 
+import dis
 import os
 import shutil
 import subprocess
 import time
+import types
 from pathlib import Path
 
 import pytest
+
+# A test is ``system`` when it uses one of these fixtures, directly or through another fixture ...
+SYSTEM_FIXTURES = {
+    "xvfb": "an X server (Xvfb)",  # here
+    "gl": "a headless OpenGL context (EGL)",  # tests/puppet/render/conftest.py
+    "egl": "a headless OpenGL context (EGL)",  # tests/puppet/export/test_export.py, tests/puppet/cli/test_cli_render.py
+    "jack": "a JACK server",  # tests/devices/test_midi_jack.py
+    "sdl": "SDL's virtual joysticks",  # tests/devices/test_gamepad_virtual.py
+    "pty_pair": "a pseudo-terminal pair",  # tests/devices/test_serial_pty.py
+    "osc": "an OSC server on a UDP port",  # tests/devices/test_osc.py
+    "analyzed": "python -m puppet.cli in a subprocess",  # tests/puppet/cli/test_cli.py
+}
+# ... or when it calls one of these helpers of its module (in its body, or in a function or lambda defined there).
+SYSTEM_HELPERS = {
+    ("test_cli.py", "run"): "python -m puppet.cli in a subprocess",
+    ("test_cli_live.py", "run"): "python -m puppet.cli in a subprocess",
+    ("test_cli_render.py", "run"): "python -m puppet.cli in a subprocess",
+    ("test_cli_retarget.py", "run"): "python -m puppet.cli in a subprocess",
+    ("test_record.py", "facepuppet"): "python -m puppet.cli in a subprocess",
+    ("test_export.py", "_validator"): "Node.js (the Khronos glTF validator)",
+    ("test_serial_pty.py", "Pty"): "a pseudo-terminal pair",
+}
+# A module that is system-level as a whole says so itself: ``pytestmark = pytest.mark.system``.
+
+
+def _globals_loaded(code: types.CodeType) -> set[str]:
+    """The global names a function's code reads, with those of the functions and lambdas defined in it."""
+    names = {ins.argval for ins in dis.get_instructions(code) if ins.opname == "LOAD_GLOBAL"}
+    for const in code.co_consts:
+        if isinstance(const, types.CodeType):
+            names |= _globals_loaded(const)
+    return names
+
+
+def system_part(item: pytest.Item) -> str | None:
+    """The real system part a collected test needs (None for a unit test), by the rules above."""
+    for name in getattr(item, "fixturenames", ()):
+        if name in SYSTEM_FIXTURES:
+            return SYSTEM_FIXTURES[name]
+    func = getattr(item, "function", None)
+    code = getattr(func, "__code__", None)
+    if code is None:
+        return None
+    module = Path(str(item.path)).name
+    for name in sorted(_globals_loaded(code)):
+        if (module, name) in SYSTEM_HELPERS:
+            return SYSTEM_HELPERS[module, name]
+    return None
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.get_closest_marker("system") is None and system_part(item) is not None:
+            item.add_marker(pytest.mark.system)
 
 
 def _free_display() -> int:

@@ -75,9 +75,10 @@ def _render_window(args: argparse.Namespace, ses, out: Path) -> int:
 
             n = int(round((args.seconds or ses.scores.shape[0] / ses.rate) * args.fps))
             win.state.toggle_play()
-            with VideoWriter(out, win.size, args.fps) as writer, progress(
-                n, out.name, verb="rendering", unit="frames"
-            ) as bar:
+            with (
+                VideoWriter(out, win.size, args.fps) as writer,
+                progress(n, out.name, verb="rendering", unit="frames") as bar,
+            ):
                 for _ in range(n):
                     writer.write(win.snapshot(dt=1.0 / args.fps))
                     bar.advance()

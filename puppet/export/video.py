@@ -77,9 +77,10 @@ def render_video(
     if not len(frames):
         raise ValueError("no frames to render")
     path = Path(path)
-    with VideoWriter(path, studio.size, fps, quality) as out, progress_bar(
-        len(frames), path.name, enabled=progress, verb="rendering", unit="frames"
-    ) as bar:
+    with (
+        VideoWriter(path, studio.size, fps, quality) as out,
+        progress_bar(len(frames), path.name, enabled=progress, verb="rendering", unit="frames") as bar,
+    ):
         for c in frames:
             out.write(studio.render(c, mode, markers))
             bar.advance()

@@ -26,7 +26,6 @@ def faces_match(a: FaceModel, b: FaceModel) -> bool:
     return a.names == b.names
 
 
-
 def default_new_face(model: FaceModel) -> FaceModel:
     """The face shown beside ``model`` when none is given: the shipped fox when it fits the model, else a copy
     of the model itself."""

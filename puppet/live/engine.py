@@ -199,8 +199,8 @@ class Engine:
         sleep: Callable[[float], None] = time.sleep,
     ) -> FrameStats:
         """The headless loop: sleep until the next step is due, then :meth:`advance` to the clock and hand each
-        step to ``on_frame(t, coefficients, events used)`` (which may return False to stop). ``seconds`` of steps are made from one period
-        after the start."""
+        step to ``on_frame(t, coefficients, events used)`` (which may return False to stop). ``seconds`` of
+        steps are made from one period after the start."""
         start = clock()
         self._next_t = start + self.period
         end = None if seconds is None else start + seconds + 1e-9

@@ -36,6 +36,14 @@ def cc(n: int, v: int, ch: int = 1) -> list[int]:
     return [0xB0 | (ch - 1), n, v]
 
 
+def nrpn(param: int, value: int, order: str = "msb-first", select: str = "msb-first", ch: int = 1) -> list[list]:
+    pm, pl = divmod(param, 128)
+    vm, vl = divmod(value, 128)
+    sel = [cc(99, pm, ch), cc(98, pl, ch)] if select == "msb-first" else [cc(98, pl, ch), cc(99, pm, ch)]
+    data = [cc(6, vm, ch), cc(38, vl, ch)] if order == "msb-first" else [cc(38, vl, ch), cc(6, vm, ch)]
+    return sel + data
+
+
 # ---- the pure modules import no MIDI library -------------------------------------------------------------
 def test_parser_and_profiles_import_no_midi_library():
     import subprocess
@@ -45,26 +53,127 @@ def test_parser_and_profiles_import_no_midi_library():
     assert out.split() == ["False", "False"]
 
 
-# ---- 7-bit control change ----------------------------------------------------------------------------------
-def test_cc_raw_names_and_values():
-    p = MidiParser()
-    assert p.feed([0xB0, 7, 127]) == [Parsed("cc7", 1.0, "continuous")]
-    assert p.feed([0xB0, 7, 0]) == [Parsed("cc7", 0.0, "continuous")]
-    assert p.feed([0xB0, 74, 64]) == [Parsed("cc74", 64 / 127, "continuous")]
+# ---- one parser, the messages in, the events out ------------------------------------------------------
+PADS = """
+name = "pads"
+match = ["Pads"]
+channel = 10
+[controls]
+pad1 = { note = 36 }
+pad2 = { note = 37, channel = 1 }
+bend = { pitchbend = true, unipolar = true }
+squeeze = { pressure = true }
+pad1_at = { aftertouch = 36 }
+"""
+HEAD = 'name = "Box"\nmatch = ["Box"]\n'
 
 
-def test_cc_on_any_channel_has_the_same_name_without_a_filter():
-    p = MidiParser()
-    assert feed_all(p, cc(7, 10, ch=1), cc(7, 20, ch=16)) == [
-        Parsed("cc7", 10 / 127, "continuous"),
-        Parsed("cc7", 20 / 127, "continuous"),
-    ]
+def case(id: str, messages: list[list[int]], expected: list[Parsed], *, profile: str | None = None, **options):
+    """Fed one by one to a fresh ``MidiParser(profile, **options)``, ``messages`` give ``expected``.
+
+    ``profile`` is a shipped profile's id or the text of a profile file.
+    """
+    return pytest.param(profile, options, messages, expected, id=id)
 
 
-def test_channel_filter_drops_other_channels():
-    p = MidiParser(channel=2)
-    out = feed_all(p, cc(7, 10, ch=1), cc(7, 20, ch=2), [0x90, 36, 100], [0x91, 36, 100], [0xE0, 0, 64])
-    assert out == [Parsed("cc7", 20 / 127, "continuous"), Parsed("note36", 100 / 127, "button")]
+PARSES = [
+    # 7-bit control change
+    case("cc-full", [[0xB0, 7, 127]], [Parsed("cc7", 1.0, "continuous")]),
+    case("cc-zero", [[0xB0, 7, 0]], [Parsed("cc7", 0.0, "continuous")]),
+    case("cc-middle", [[0xB0, 74, 64]], [Parsed("cc74", 64 / 127, "continuous")]),
+    case(
+        "cc-has-the-same-name-on-any-channel-without-a-filter",
+        [cc(7, 10, ch=1), cc(7, 20, ch=16)],
+        [Parsed("cc7", 10 / 127, "continuous"), Parsed("cc7", 20 / 127, "continuous")],
+    ),
+    case(
+        "channel-filter-drops-other-channels",
+        [cc(7, 10, ch=1), cc(7, 20, ch=2), [0x90, 36, 100], [0x91, 36, 100], [0xE0, 0, 64]],
+        [Parsed("cc7", 20 / 127, "continuous"), Parsed("note36", 100 / 127, "button")],
+        channel=2,
+    ),
+    # the byte stream
+    case("realtime-bytes-inside-a-message-are-skipped", [[0xB0, 0xF8, 7, 0xFE, 5]], [Parsed("cc7", 5 / 127, "continuous")]),
+    case("realtime-clock-alone", [[0xF8]], []),
+    case("realtime-start-and-stop", [[0xFA, 0xFC]], []),
+    case("stray-data", [[5, 6, 7]], []),
+    case("program-change", [[0xC0, 5]], []),
+    case("program-change-in-running-status", [[0xC0, 5, 6]], []),
+    # notes, pitch bend, pressure
+    case("note-on-is-a-button-with-its-velocity", [[0x90, 36, 127]], [Parsed("note36", 1.0, "button")]),
+    case("note-on-velocity-zero-is-off", [[0x90, 36, 0]], [Parsed("note36", 0.0, "button")]),
+    case("note-on-soft", [[0x90, 40, 64]], [Parsed("note40", 64 / 127, "button")]),
+    case("note-off-ignores-its-velocity", [[0x80, 40, 64]], [Parsed("note40", 0.0, "button")]),
+    case("pitchbend-bottom-is-minus-one", [[0xE0, 0, 0]], [Parsed("pitchbend", -1.0, "continuous")]),
+    case("pitchbend-centre-is-zero", [[0xE0, 0, 64]], [Parsed("pitchbend", 0.0, "continuous")]),
+    case("pitchbend-top-is-one", [[0xE0, 127, 127]], [Parsed("pitchbend", 1.0, "continuous")]),
+    case("pitchbend-three-quarters-is-a-half", [[0xE0, 0, 96]], [Parsed("pitchbend", pytest.approx(0.5, abs=1e-3), "continuous")]),
+    case("channel-pressure-full", [[0xD0, 127]], [Parsed("pressure", 1.0, "continuous")]),
+    case("channel-pressure-on-channel-4", [[0xD3, 0]], [Parsed("pressure", 0.0, "continuous")]),
+    case("poly-aftertouch", [[0xA0, 36, 64]], [Parsed("aftertouch36", 64 / 127, "continuous")]),
+    # 14-bit CC and NRPN need a declaration or the NRPN select CCs
+    case(
+        "msb-and-lsb-ccs-without-a-14bit-declaration-are-separate-7bit-controls",
+        [cc(1, 64), cc(33, 1)],
+        [Parsed("cc1", 64 / 127, "continuous"), Parsed("cc33", 1 / 127, "continuous")],
+    ),
+    case(
+        "nrpn-off-reads-the-select-and-data-ccs-as-plain-controls",
+        nrpn(300, 1),  # parameter 300 = 2 * 128 + 44, value 1 = 0 * 128 + 1
+        [Parsed("cc99", 2 / 127, "continuous"), Parsed("cc98", 44 / 127, "continuous"),
+         Parsed("cc6", 0.0, "continuous"), Parsed("cc38", 1 / 127, "continuous")],
+        nrpn=False,
+    ),
+    case(
+        "nrpn-off-in-the-profile-lets-it-name-cc99",
+        [cc(99, 127)],
+        [Parsed("sel", 1.0, "continuous")],
+        profile='name = "x"\nmatch = []\nnrpn = false\n[controls]\nsel = { cc = 99 }\n',
+    ),
+    # a shipped profile names the factory controls
+    case(
+        "nanokontrol2-fader-knob-and-cc32-a-solo-button-not-the-lsb-of-fader1",
+        [cc(0, 127), cc(16, 0), cc(32, 127), cc(32, 0)],
+        [Parsed("fader1", 1.0, "continuous"), Parsed("knob1", 0.0, "continuous"),
+         Parsed("solo1", 1.0, "button"), Parsed("solo1", 0.0, "button")],
+        profile="nanokontrol2",
+    ),
+    case(
+        "nanokontrol2-mute-rec-and-transport-buttons",
+        [cc(48, 127), cc(71, 127), cc(41, 127)],
+        [Parsed("mute1", 1.0, "button"), Parsed("rec8", 1.0, "button"), Parsed("play", 1.0, "button")],
+        profile="nanokontrol2",
+    ),
+    case("nanokontrol2-rpn-select-is-consumed", [cc(100, 5)], [], profile="nanokontrol2"),
+    case("nanokontrol2-cc-not-in-the-profile-keeps-its-raw-name", [cc(90, 5)], [Parsed("cc90", 5 / 127, "continuous")], profile="nanokontrol2"),
+    # a profile's channels, notes, pitch bend and pressure
+    case("pads-note-on-the-profile-channel", [[0x99, 36, 127]], [Parsed("pad1", 1.0, "button")], profile=PADS),
+    case("pads-note-off-on-the-profile-channel", [[0x89, 36, 0]], [Parsed("pad1", 0.0, "button")], profile=PADS),
+    case("pads-another-channel-is-not-the-controls", [[0x90, 36, 127]], [Parsed("note36", 1.0, "button")], profile=PADS),
+    case("pads-a-control-with-its-own-channel", [[0x90, 37, 127]], [Parsed("pad2", 1.0, "button")], profile=PADS),
+    case("pads-unipolar-pitchbend-top", [[0xE9, 127, 127]], [Parsed("bend", 1.0, "continuous")], profile=PADS),
+    case("pads-unipolar-pitchbend-bottom", [[0xE9, 0, 0]], [Parsed("bend", 0.0, "continuous")], profile=PADS),
+    case("pads-channel-pressure", [[0xD9, 127]], [Parsed("squeeze", 1.0, "continuous")], profile=PADS),
+    case("pads-poly-aftertouch", [[0xA9, 36, 127]], [Parsed("pad1_at", 1.0, "continuous")], profile=PADS),
+    case(
+        "the-same-cc-on-different-channels-is-two-controls",
+        [cc(7, 0, ch=1), cc(7, 0, ch=2), cc(7, 0, ch=3)],
+        [Parsed("a", 0.0, "continuous"), Parsed("b", 0.0, "continuous"), Parsed("cc7", 0.0, "continuous")],
+        profile=HEAD + "[controls]\na = { cc = 7, channel = 1 }\nb = { cc = 7, channel = 2 }\n",
+    ),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("profile", "options", "messages", "expected"), PARSES)
+def test_messages_parse_to_named_events(tmp_path, profile, options, messages, expected):
+    if profile is not None:
+        profile = make_profile(tmp_path, profile) if "\n" in profile else load_profile(profile)
+    assert feed_all(MidiParser(profile, **options), *messages) == expected
+
+
+def test_pitchbend_value_of_a_14bit_number():
+    assert pitchbend_value(0) == -1.0 and pitchbend_value(8192) == 0.0 and pitchbend_value(16383) == 1.0
+    assert pitchbend_value(4096) == -0.5
 
 
 def test_channel_filter_rejects_a_bad_channel():
@@ -72,7 +181,7 @@ def test_channel_filter_rejects_a_bad_channel():
         MidiParser(channel=17)
 
 
-# ---- the byte stream ---------------------------------------------------------------------------------------
+# ---- the byte stream, message after message ----------------------------------------------------------------
 def test_running_status_in_one_buffer_and_across_calls():
     p = MidiParser()
     assert [e.value for e in p.feed([0xB0, 7, 1, 7, 2, 7])] == [1 / 127, 2 / 127]
@@ -83,50 +192,12 @@ def test_running_status_in_one_buffer_and_across_calls():
     ]
 
 
-def test_realtime_bytes_inside_a_message_are_skipped():
-    p = MidiParser()
-    assert p.feed([0xB0, 0xF8, 7, 0xFE, 5]) == [Parsed("cc7", 5 / 127, "continuous")]
-    assert p.feed([0xF8]) == [] and p.feed([0xFA, 0xFC]) == []
-
-
 def test_sysex_and_system_common_are_skipped_and_cancel_running_status():
     p = MidiParser()
     assert p.feed([0xF0, 0x7E, 0x7F, 0x06, 0x01, 0xF7, 0xB0, 7, 9]) == [Parsed("cc7", 9 / 127, "continuous")]
     assert p.feed([0xF2, 0x10, 0x20]) == []  # song position: two data bytes, not a CC
     assert p.feed([7, 9]) == []  # running status was cancelled: stray data
     assert p.feed([0xF1, 0x33, 0xB0, 1, 2]) == [Parsed("cc1", 2 / 127, "continuous")]
-
-
-def test_stray_data_and_program_change_emit_nothing():
-    p = MidiParser()
-    assert p.feed([5, 6, 7]) == []
-    assert p.feed([0xC0, 5]) == []
-    assert p.feed([0xC0, 5, 6]) == []  # running status of program change
-
-
-# ---- notes, pitch bend, pressure -------------------------------------------------------------------------
-def test_notes_are_buttons_with_velocity_and_note_on_zero_is_off():
-    p = MidiParser()
-    assert p.feed([0x90, 36, 127]) == [Parsed("note36", 1.0, "button")]
-    assert p.feed([0x90, 36, 0]) == [Parsed("note36", 0.0, "button")]
-    assert p.feed([0x90, 40, 64]) == [Parsed("note40", 64 / 127, "button")]
-    assert p.feed([0x80, 40, 64]) == [Parsed("note40", 0.0, "button")]  # note-off velocity is ignored
-
-
-def test_pitchbend_is_minus_one_to_one_with_zero_at_the_centre():
-    p = MidiParser()
-    assert p.feed([0xE0, 0, 0]) == [Parsed("pitchbend", -1.0, "continuous")]
-    assert p.feed([0xE0, 0, 64]) == [Parsed("pitchbend", 0.0, "continuous")]
-    assert p.feed([0xE0, 127, 127]) == [Parsed("pitchbend", 1.0, "continuous")]
-    assert p.feed([0xE0, 0, 96])[0].value == pytest.approx(0.5, abs=1e-3)
-    assert pitchbend_value(4096) == -0.5
-
-
-def test_channel_pressure_and_poly_aftertouch():
-    p = MidiParser()
-    assert p.feed([0xD0, 127]) == [Parsed("pressure", 1.0, "continuous")]
-    assert p.feed([0xD3, 0]) == [Parsed("pressure", 0.0, "continuous")]
-    assert p.feed([0xA0, 36, 64]) == [Parsed("aftertouch36", 64 / 127, "continuous")]
 
 
 # ---- 14-bit CC -----------------------------------------------------------------------------------------
@@ -177,23 +248,7 @@ def test_14bit_halves_are_kept_per_channel_and_channel_bound_controls(tmp_path):
     assert p.feed(cc(34, 3, ch=1)) == [Parsed("cc34", 3 / 127, "continuous")]
 
 
-def test_without_a_14bit_declaration_msb_and_lsb_ccs_are_separate_7bit_controls():
-    p = MidiParser()
-    assert feed_all(p, cc(1, 64), cc(33, 1)) == [
-        Parsed("cc1", 64 / 127, "continuous"),
-        Parsed("cc33", 1 / 127, "continuous"),
-    ]
-
-
 # ---- NRPN / RPN ------------------------------------------------------------------------------------------
-def nrpn(param: int, value: int, order: str = "msb-first", select: str = "msb-first", ch: int = 1) -> list[list]:
-    pm, pl = divmod(param, 128)
-    vm, vl = divmod(value, 128)
-    sel = [cc(99, pm, ch), cc(98, pl, ch)] if select == "msb-first" else [cc(98, pl, ch), cc(99, pm, ch)]
-    data = [cc(6, vm, ch), cc(38, vl, ch)] if order == "msb-first" else [cc(38, vl, ch), cc(6, vm, ch)]
-    return sel + data
-
-
 def test_nrpn_select_then_data_entry():
     p = MidiParser()
     out = feed_all(p, *nrpn(300, 8192))
@@ -257,13 +312,6 @@ def test_nrpn_named_by_a_profile_and_7bit_nrpn(tmp_path):
     assert p.feed(cc(38, 100)) == []  # a 7-bit NRPN reads only the data MSB
 
 
-def test_nrpn_off_reads_the_ccs_as_plain_controls(tmp_path):
-    p = MidiParser(nrpn=False)
-    assert [e.control for e in feed_all(p, *nrpn(300, 1))] == ["cc99", "cc98", "cc6", "cc38"]
-    prof = make_profile(tmp_path, 'name = "x"\nmatch = []\nnrpn = false\n[controls]\nsel = { cc = 99 }\n')
-    assert MidiParser(prof).feed(cc(99, 127)) == [Parsed("sel", 1.0, "continuous")]
-
-
 # ---- relative encoders -------------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     ("encoding", "sent", "steps"),
@@ -272,6 +320,7 @@ def test_nrpn_off_reads_the_ccs_as_plain_controls(tmp_path):
         ("binary_offset", [65, 70, 127, 63, 58, 0], [1, 6, 63, -1, -6, -64]),
         ("sign_magnitude", [1, 6, 63, 65, 70, 127], [1, 6, 63, -1, -6, -63]),
     ],
+    ids=["twos-complement", "binary-offset", "sign-magnitude"],
 )
 def test_relative_encoders(tmp_path, encoding, sent, steps):
     prof = make_profile(
@@ -290,49 +339,6 @@ def test_relative_zero_steps_emit_nothing(tmp_path):
     assert MidiParser(prof).feed(cc(16, 64)) == []
     with pytest.raises(ValueError):
         decode_relative(1, "gray_code")
-
-
-# ---- profiles name the controls ------------------------------------------------------------------------
-def test_nanokontrol2_profile_names_factory_controls():
-    p = MidiParser(load_profile("nanokontrol2"))
-    out = feed_all(p, cc(0, 127), cc(16, 0), cc(32, 127), cc(32, 0), cc(48, 127), cc(71, 127), cc(41, 127))
-    assert out == [
-        Parsed("fader1", 1.0, "continuous"),
-        Parsed("knob1", 0.0, "continuous"),
-        Parsed("solo1", 1.0, "button"),  # CC 32 is a button here, not the LSB of fader1
-        Parsed("solo1", 0.0, "button"),
-        Parsed("mute1", 1.0, "button"),
-        Parsed("rec8", 1.0, "button"),
-        Parsed("play", 1.0, "button"),
-    ]
-    assert p.feed(cc(100, 5)) == []  # RPN select, consumed
-    assert p.feed(cc(90, 5)) == [Parsed("cc90", 5 / 127, "continuous")]  # not in the profile: raw name
-
-
-def test_pads_and_profile_channels(tmp_path):
-    prof = make_profile(
-        tmp_path,
-        """
-        name = "pads"
-        match = ["Pads"]
-        channel = 10
-        [controls]
-        pad1 = { note = 36 }
-        pad2 = { note = 37, channel = 1 }
-        bend = { pitchbend = true, unipolar = true }
-        squeeze = { pressure = true }
-        pad1_at = { aftertouch = 36 }
-        """,
-    )
-    p = MidiParser(prof)
-    assert p.feed([0x99, 36, 127]) == [Parsed("pad1", 1.0, "button")]
-    assert p.feed([0x89, 36, 0]) == [Parsed("pad1", 0.0, "button")]
-    assert p.feed([0x90, 36, 127]) == [Parsed("note36", 1.0, "button")]  # channel 1 is not pad1's
-    assert p.feed([0x90, 37, 127]) == [Parsed("pad2", 1.0, "button")]
-    assert p.feed([0xE9, 127, 127]) == [Parsed("bend", 1.0, "continuous")]
-    assert p.feed([0xE9, 0, 0]) == [Parsed("bend", 0.0, "continuous")]
-    assert p.feed([0xD9, 127]) == [Parsed("squeeze", 1.0, "continuous")]
-    assert p.feed([0xA9, 36, 127]) == [Parsed("pad1_at", 1.0, "continuous")]
 
 
 # ---- shipped profiles -----------------------------------------------------------------------------------
@@ -403,93 +409,47 @@ def test_unknown_profile_id_lists_the_known_ones():
 
 
 # ---- profile-file errors ----------------------------------------------------------------------------------
-HEAD = 'name = "Box"\nmatch = ["Box"]\n'
-ERRORS = [
-    ('name = "x"\nmatch = [\n', "", "is not valid TOML", "fix the syntax"),
-    ('match = ["x"]\n[controls]\na = { cc = 1 }\n', "name", "missing", "write e.g. name ="),
-    ('name = "x"\n[controls]\na = { cc = 1 }\n', "match", "missing", "match = ["),
-    ('name = "x"\nmatch = "Box"\n[controls]\na = { cc = 1 }\n', "match", "list of non-empty strings", "match = ["),
-    (HEAD + "colour = 1\n[controls]\na = { cc = 1 }\n", "colour", "is not a profile key", "use only name"),
-    (HEAD + "nrpn = 1\n[controls]\na = { cc = 1 }\n", "nrpn", "true or false", "nrpn = false"),
-    (HEAD + "channel = 17\n[controls]\na = { cc = 1 }\n", "channel", "not a MIDI channel", "1 to 16"),
-    (HEAD, "controls", "missing or empty", "add a [controls] table"),
-    (HEAD + "[controls]\n", "controls", "missing or empty", "add a [controls] table"),
-    (HEAD + "[controls]\nfader1 = 7\n", "controls.fader1", "must be a table", "fader1 = { cc = 7 }"),
-    (HEAD + '[controls]\n"fader 1" = { cc = 7 }\n', "controls.fader 1", "not a usable control name", "letters"),
-    (
-        HEAD + "[controls]\n__status__ = { cc = 7 }\n",
-        "controls.__status__",
-        "not a usable control name",
-        "letters",
-    ),
-    (HEAD + "[controls]\na = { cc = 1, colour = 2 }\n", "controls.a.colour", "not a control key", "use only cc"),
-    (HEAD + "[controls]\na = { channel = 1 }\n", "controls.a", "says none of cc, note", "a = { cc = 7 }"),
-    (HEAD + "[controls]\na = { cc = 1, note = 2 }\n", "controls.a", "has both cc and note", "keep the one"),
-    (HEAD + "[controls]\na = { cc = 128 }\n", "controls.a.cc", "128 is not a cc number", "from 0 to 127"),
-    (HEAD + "[controls]\na = { cc = true }\n", "controls.a.cc", "True is not a cc number", "from 0 to 127"),
-    (HEAD + "[controls]\na = { note = -1 }\n", "controls.a.note", "not a note number", "from 0 to 127"),
-    (HEAD + "[controls]\na = { nrpn = 16384 }\n", "controls.a.nrpn", "not a nrpn number", "from 0 to 16383"),
-    (HEAD + "[controls]\na = { pitchbend = 1 }\n", "controls.a.pitchbend", "must be true", "pitchbend = true"),
-    (HEAD + "[controls]\na = { cc = 1, channel = 0 }\n", "controls.a.channel", "not a MIDI channel", "1 to 16"),
-    (HEAD + '[controls]\na = { cc = 1, relative = "gray" }\n', "controls.a.relative", "not an encoding", "one of"),
-    (
-        HEAD + '[controls]\na = { note = 1, relative = "binary_offset" }\n',
-        "controls.a.relative",
-        "only a CC",
-        "remove",
-    ),
-    (HEAD + '[controls]\na = { cc = 1, kind = "toggle" }\n', "controls.a.kind", "not a kind a cc", "continuous"),
-    (
-        HEAD + '[controls]\na = { note = 1, kind = "continuous" }\n',
-        "controls.a.kind",
-        "not a kind a note",
-        "button",
-    ),
-    (
-        HEAD + '[controls]\na = { cc = 1, kind = "relative" }\n',
-        "controls.a.kind",
-        "needs its encoding",
-        "relative =",
-    ),
-    (
-        HEAD + '[controls]\na = { cc = 1, kind = "button", relative = "twos_complement" }\n',
-        "controls.a.kind",
-        "cannot be 'button'",
-        "remove kind",
-    ),
-    (HEAD + "[controls]\na = { cc = 1, bits = 12 }\n", "controls.a.bits", "not 7 or 14", "bits = 14"),
-    (HEAD + "[controls]\na = { cc = 40, bits = 14 }\n", "controls.a.bits", "MSB 0-31", "MSB's number"),
-    (HEAD + "[controls]\na = { note = 4, bits = 14 }\n", "controls.a.bits", "no 14-bit form", "remove bits"),
-    (
-        HEAD + '[controls]\na = { cc = 1, bits = 14, relative = "sign_magnitude" }\n',
-        "controls.a.bits",
-        "relative encoder is 7-bit",
-        "remove bits",
-    ),
-    (HEAD + "[controls]\na = { cc = 1, unipolar = true }\n", "controls.a.unipolar", "only pitch bend", "remove"),
-    (HEAD + "[controls]\na = { cc = 99 }\n", "controls.a.cc", "selects NRPN/RPN", "nrpn = false"),
-    (
-        HEAD + "[controls]\na = { cc = 7 }\nb = { cc = 7 }\n",
-        "controls.b.cc",
-        "already controls.a",
-        "its own message",
-    ),
-    (
-        HEAD + "[controls]\na = { cc = 1, bits = 14 }\nb = { cc = 33 }\n",
-        "controls.b.cc",
-        "LSB of the 14-bit controls.a",
-        "pick another number",
-    ),
-    (
-        HEAD + "[controls]\nb = { cc = 33 }\na = { cc = 1, bits = 14 }\n",
-        "controls.a.bits",
-        "which controls.b uses",
-        "remove bits = 14",
-    ),
-]
+ERRORS = {  # id: (the file, the key the message names, the problem it says, the fix it offers)
+    "not-valid-toml": ('name = "x"\nmatch = [\n', "", "is not valid TOML", "fix the syntax"),
+    "name-missing": ('match = ["x"]\n[controls]\na = { cc = 1 }\n', "name", "missing", "write e.g. name ="),
+    "match-missing": ('name = "x"\n[controls]\na = { cc = 1 }\n', "match", "missing", "match = ["),
+    "match-not-a-list": ('name = "x"\nmatch = "Box"\n[controls]\na = { cc = 1 }\n', "match", "list of non-empty strings", "match = ["),
+    "unknown-top-level-key": (HEAD + "colour = 1\n[controls]\na = { cc = 1 }\n", "colour", "is not a profile key", "use only name"),
+    "nrpn-not-a-bool": (HEAD + "nrpn = 1\n[controls]\na = { cc = 1 }\n", "nrpn", "true or false", "nrpn = false"),
+    "channel-out-of-range": (HEAD + "channel = 17\n[controls]\na = { cc = 1 }\n", "channel", "not a MIDI channel", "1 to 16"),
+    "controls-missing": (HEAD, "controls", "missing or empty", "add a [controls] table"),
+    "controls-empty": (HEAD + "[controls]\n", "controls", "missing or empty", "add a [controls] table"),
+    "control-not-a-table": (HEAD + "[controls]\nfader1 = 7\n", "controls.fader1", "must be a table", "fader1 = { cc = 7 }"),
+    "control-name-with-a-space": (HEAD + '[controls]\n"fader 1" = { cc = 7 }\n', "controls.fader 1", "not a usable control name", "letters"),
+    "control-name-reserved": (HEAD + "[controls]\n__status__ = { cc = 7 }\n", "controls.__status__", "not a usable control name", "letters"),
+    "unknown-control-key": (HEAD + "[controls]\na = { cc = 1, colour = 2 }\n", "controls.a.colour", "not a control key", "use only cc"),
+    "control-sends-no-message": (HEAD + "[controls]\na = { channel = 1 }\n", "controls.a", "says none of cc, note", "a = { cc = 7 }"),
+    "control-sends-two-messages": (HEAD + "[controls]\na = { cc = 1, note = 2 }\n", "controls.a", "has both cc and note", "keep the one"),
+    "cc-number-too-big": (HEAD + "[controls]\na = { cc = 128 }\n", "controls.a.cc", "128 is not a cc number", "from 0 to 127"),
+    "cc-number-a-bool": (HEAD + "[controls]\na = { cc = true }\n", "controls.a.cc", "True is not a cc number", "from 0 to 127"),
+    "note-number-negative": (HEAD + "[controls]\na = { note = -1 }\n", "controls.a.note", "not a note number", "from 0 to 127"),
+    "nrpn-number-too-big": (HEAD + "[controls]\na = { nrpn = 16384 }\n", "controls.a.nrpn", "not a nrpn number", "from 0 to 16383"),
+    "pitchbend-not-true": (HEAD + "[controls]\na = { pitchbend = 1 }\n", "controls.a.pitchbend", "must be true", "pitchbend = true"),
+    "control-channel-zero": (HEAD + "[controls]\na = { cc = 1, channel = 0 }\n", "controls.a.channel", "not a MIDI channel", "1 to 16"),
+    "relative-unknown-encoding": (HEAD + '[controls]\na = { cc = 1, relative = "gray" }\n', "controls.a.relative", "not an encoding", "one of"),
+    "relative-on-a-note": (HEAD + '[controls]\na = { note = 1, relative = "binary_offset" }\n', "controls.a.relative", "only a CC", "remove"),
+    "kind-not-one-a-cc-has": (HEAD + '[controls]\na = { cc = 1, kind = "toggle" }\n', "controls.a.kind", "not a kind a cc", "continuous"),
+    "kind-not-one-a-note-has": (HEAD + '[controls]\na = { note = 1, kind = "continuous" }\n', "controls.a.kind", "not a kind a note", "button"),
+    "kind-relative-without-an-encoding": (HEAD + '[controls]\na = { cc = 1, kind = "relative" }\n', "controls.a.kind", "needs its encoding", "relative ="),
+    "kind-button-on-a-relative-encoder": (HEAD + '[controls]\na = { cc = 1, kind = "button", relative = "twos_complement" }\n', "controls.a.kind", "cannot be 'button'", "remove kind"),
+    "bits-neither-7-nor-14": (HEAD + "[controls]\na = { cc = 1, bits = 12 }\n", "controls.a.bits", "not 7 or 14", "bits = 14"),
+    "bits-14-on-a-cc-above-31": (HEAD + "[controls]\na = { cc = 40, bits = 14 }\n", "controls.a.bits", "MSB 0-31", "MSB's number"),
+    "bits-14-on-a-note": (HEAD + "[controls]\na = { note = 4, bits = 14 }\n", "controls.a.bits", "no 14-bit form", "remove bits"),
+    "bits-14-on-a-relative-encoder": (HEAD + '[controls]\na = { cc = 1, bits = 14, relative = "sign_magnitude" }\n', "controls.a.bits", "relative encoder is 7-bit", "remove bits"),
+    "unipolar-on-a-cc": (HEAD + "[controls]\na = { cc = 1, unipolar = true }\n", "controls.a.unipolar", "only pitch bend", "remove"),
+    "cc-99-selects-nrpn": (HEAD + "[controls]\na = { cc = 99 }\n", "controls.a.cc", "selects NRPN/RPN", "nrpn = false"),
+    "two-controls-on-one-cc": (HEAD + "[controls]\na = { cc = 7 }\nb = { cc = 7 }\n", "controls.b.cc", "already controls.a", "its own message"),
+    "cc-is-the-lsb-of-a-14bit-control": (HEAD + "[controls]\na = { cc = 1, bits = 14 }\nb = { cc = 33 }\n", "controls.b.cc", "LSB of the 14-bit controls.a", "pick another number"),
+    "14bit-control-takes-an-lsb-in-use": (HEAD + "[controls]\nb = { cc = 33 }\na = { cc = 1, bits = 14 }\n", "controls.a.bits", "which controls.b uses", "remove bits = 14"),
+}  # fmt: skip
 
 
-@pytest.mark.parametrize(("text", "key", "problem", "fix"), ERRORS)
+@pytest.mark.parametrize(("text", "key", "problem", "fix"), list(ERRORS.values()), ids=list(ERRORS))
 def test_profile_file_errors_name_the_file_the_key_and_a_fix(tmp_path, text, key, problem, fix):
     path = tmp_path / "box.toml"
     path.write_text(text)
@@ -498,22 +458,12 @@ def test_profile_file_errors_name_the_file_the_key_and_a_fix(tmp_path, text, key
     msg = str(info.value)
     assert msg.startswith(f"{path}: {key}: " if key else f"{path}: "), msg
     assert problem in msg and fix in msg, msg
-    assert "; " in msg
+    assert "\n" not in msg and msg.index(problem) < msg.index("; ") < msg.index(fix), msg  # the problem; the fix
 
 
 def test_missing_profile_file(tmp_path):
     with pytest.raises(ProfileError, match=r"nothere\.toml: cannot be read"):
         load_profile(tmp_path / "nothere.toml")
-
-
-def test_same_message_on_different_channels_is_not_a_clash(tmp_path):
-    prof = make_profile(tmp_path, HEAD + "[controls]\na = { cc = 7, channel = 1 }\nb = { cc = 7, channel = 2 }\n")
-    p = MidiParser(prof)
-    assert feed_all(p, cc(7, 0, ch=1), cc(7, 0, ch=2), cc(7, 0, ch=3)) == [
-        Parsed("a", 0.0, "continuous"),
-        Parsed("b", 0.0, "continuous"),
-        Parsed("cc7", 0.0, "continuous"),
-    ]
 
 
 def test_an_edited_profile_file_is_read_again(tmp_path):

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from puppet.export.video import render_video
-import pytest
 
 
 @pytest.fixture(scope="module")

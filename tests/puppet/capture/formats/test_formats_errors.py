@@ -9,109 +9,24 @@ from puppet.capture.capture import Capture, CaptureError
 from puppet.capture.formats import read_capture, write_capture
 
 
-def _fails(path, *, line: int | None, match: str, format: str | None = None) -> CaptureError:
+def _fails(path, *, line: int | None, match: str | tuple[str, ...], format: str | None = None) -> CaptureError:
+    """Reading ``path`` raises one line, ``PATH:LINE: cause`` (``PATH: cause`` without a line), holding ``match``."""
     with pytest.raises(CaptureError) as err:
         read_capture(path, format=format)
     exc = err.value
     msg = str(exc)
-    assert path.name in msg
+    assert msg.startswith(f"{path}:{line}: " if line is not None else f"{path}: "), msg
+    assert "\n" not in msg, msg
     assert exc.path == str(path)
-    if line is not None:
-        assert f"{path.name}:{line}:" in msg
-        assert exc.line == line
-    assert match in msg, msg
+    assert exc.line == line, msg
+    for part in (match,) if isinstance(match, str) else match:
+        assert part in msg, msg
     return exc
 
 
 def _small() -> Capture:
     frames = np.arange(4 * 3 * 3, dtype=float).reshape(4, 3, 3)
     return Capture(frames=frames, names=["A", "B", "C"], rate=15.0)
-
-
-# ---------------------------------------------------------------- any format
-
-
-def test_missing_file(tmp_path):
-    for name in ("nope.txt", "nope.trc", "nope.c3d", "nope.csv", "nope.xyz"):
-        _fails(tmp_path / name, line=None, match="no such file")
-
-
-def test_unknown_extension(tmp_path):
-    path = tmp_path / "capture.bvh"
-    path.write_text("HIERARCHY\n")
-    exc = _fails(path, line=None, match="unknown capture format")
-    assert "'.bvh'" in str(exc) and "trc (.trc)" in str(exc)
-
-
-def test_unknown_format_name(tmp_path):
-    path = tmp_path / "capture.txt"
-    path.write_text("1 2 3\n")
-    _fails(path, line=None, match="unknown format 'fbx'", format="fbx")
-
-
-def test_directory_is_not_a_capture(tmp_path):
-    path = tmp_path / "dir.trc"
-    path.mkdir()
-    _fails(path, line=None, match="directory")
-
-
-def test_write_unknown_extension(tmp_path):
-    with pytest.raises(CaptureError, match="unknown capture format"):
-        write_capture(_small(), tmp_path / "out.fbx")
-
-
-# ---------------------------------------------------------------- text
-
-
-def test_text_wrong_column_count(tmp_path):
-    path = tmp_path / "bad.txt"
-    path.write_text("# names: A B\n# rate: 30\n1 2 3 4 5 6\n1 2 3 4 5\n")
-    _fails(path, line=4, match="expected 6 numbers")
-
-
-def test_text_wrong_column_count_without_names(tmp_path):
-    path = tmp_path / "bad.txt"
-    path.write_text("1 2 3 4 5 6\n\n1 2 3 4 5 6\n1 2 3\n")
-    _fails(path, line=4, match="expected 6 numbers, got 3")
-
-
-def test_text_not_a_multiple_of_three(tmp_path):
-    path = tmp_path / "bad.txt"
-    path.write_text("# a comment\n1 2 3 4\n")
-    _fails(path, line=2, match="not a multiple of 3")
-
-
-def test_text_non_number(tmp_path):
-    path = tmp_path / "bad.txt"
-    path.write_text("1 2 3\n4 five 6\n")
-    _fails(path, line=2, match="not a number: 'five' (column 2)")
-
-
-def test_text_bad_rate(tmp_path):
-    path = tmp_path / "bad.txt"
-    path.write_text("# rate: fast\n1 2 3\n")
-    _fails(path, line=1, match="rate is not a number")
-
-
-def test_text_no_frames(tmp_path):
-    path = tmp_path / "empty.txt"
-    path.write_text("# names: A B\n# rate: 15\n\n")
-    _fails(path, line=None, match="no frames")
-
-
-def test_text_not_utf8(tmp_path):
-    path = tmp_path / "binary.txt"
-    path.write_bytes(b"1 2 3\n\xff\xfe\x00\n")
-    _fails(path, line=2, match="not a text file")
-
-
-def test_text_duplicate_names(tmp_path):
-    path = tmp_path / "dup.txt"
-    path.write_text("# names: A A\n1 2 3 4 5 6\n")
-    _fails(path, line=None, match="duplicate marker names")
-
-
-# ---------------------------------------------------------------- TRC
 
 
 def _trc_text() -> str:
@@ -127,108 +42,9 @@ def _trc_text() -> str:
     )
 
 
-def test_trc_sample_reads(tmp_path):
-    path = tmp_path / "good.trc"
-    path.write_text(_trc_text())
-    cap = read_capture(path)
-    assert cap.names == ["A", "B"] and cap.n_frames == 2 and cap.rate == 30.0
-
-
-def test_trc_wrong_column_count(tmp_path):
-    path = tmp_path / "bad.trc"
-    path.write_text(_trc_text() + "3\t0.067\t1\t2\t3\t4\t5\n")
-    _fails(path, line=9, match="expected 8 fields")
-
-
-def test_trc_too_many_values(tmp_path):
-    path = tmp_path / "bad.trc"
-    path.write_text(_trc_text() + "3\t0.067\t1\t2\t3\t4\t5\t6\t7\n")
-    _fails(path, line=9, match="expected 8 fields")
-
-
-def test_trc_non_number(tmp_path):
-    path = tmp_path / "bad.trc"
-    path.write_text(_trc_text().replace("2\t0.033\t1\t2\t3\t4", "2\t0.033\t1\t2\t3\tx4"))
-    _fails(path, line=8, match="not a number: 'x4' (column 6)")
-
-
-@pytest.mark.parametrize(("keep", "line"), [(1, 2), (2, 3), (3, 4), (4, 5)])
-def test_trc_header_cut_off(tmp_path, keep, line):
-    path = tmp_path / "cut.trc"
-    path.write_text("\n".join(_trc_text().split("\n")[:keep]) + "\n")
-    _fails(path, line=line, match="header cut off")
-
-
-def test_trc_no_frames(tmp_path):
-    path = tmp_path / "empty.trc"
-    path.write_text("\n".join(_trc_text().split("\n")[:6]) + "\n")
-    _fails(path, line=None, match="no frames")
-
-
-def test_trc_not_a_trc(tmp_path):
-    path = tmp_path / "other.trc"
-    path.write_text("hello\tworld\n")
-    _fails(path, line=1, match="PathFileType")
-
-
-def test_trc_bad_rate(tmp_path):
-    path = tmp_path / "rate.trc"
-    path.write_text(_trc_text().replace("30\t30\t2", "abc\t30\t2"))
-    _fails(path, line=3, match="DataRate is not a number")
-
-
-# ---------------------------------------------------------------- CSV
-
-
-def test_csv_wrong_column_count(tmp_path):
-    path = tmp_path / "bad.csv"
-    path.write_text("frame,time,A_x,A_y,A_z\n0,0.0,1,2,3\n1,0.1,1,2\n")
-    _fails(path, line=3, match="expected 5 fields, got 4")
-
-
-def test_csv_non_number(tmp_path):
-    path = tmp_path / "bad.csv"
-    path.write_text("frame,time_s,x0,y0,z0\n0,0.0,1,2,3\n1,0.04,1,2,3\n2,0.08,1,oops,3\n")
-    _fails(path, line=4, match="not a number: 'oops' (column 4)")
-
-
-def test_csv_no_frames(tmp_path):
-    path = tmp_path / "empty.csv"
-    path.write_text("frame,time,A_x,A_y,A_z\n")
-    _fails(path, line=None, match="no frames")
-
-
-def test_csv_empty_file(tmp_path):
-    path = tmp_path / "nothing.csv"
-    path.write_text("")
-    _fails(path, line=1, match="empty file")
-
-
-def test_csv_unrecognised_header(tmp_path):
-    path = tmp_path / "odd.csv"
-    path.write_text("frame,time,A_x,A_y,B_z\n0,0,1,2,3\n")
-    _fails(path, line=1, match="unrecognised CSV header at column 3")
-
-
-def test_csv_header_not_triplets(tmp_path):
-    path = tmp_path / "odd.csv"
-    path.write_text("frame,A_x,A_y\n0,1,2\n")
-    _fails(path, line=1, match="not a multiple of 3")
-
-
-def test_csv_landmarks_out_of_order(tmp_path):
-    path = tmp_path / "lm.csv"
-    path.write_text("frame,time_s,x0,y0,z0,x2,y2,z2\n0,0,1,2,3,4,5,6\n")
-    _fails(path, line=1, match="landmark columns out of order")
-
-
-def test_csv_dialect_mismatch(tmp_path):
-    path = tmp_path / "named.csv"
-    path.write_text("frame,time,A_x,A_y,A_z\n0,0.0,1,2,3\n")
-    _fails(path, line=1, match="not a landmarks CSV", format="landmarks")
-
-
-# ---------------------------------------------------------------- OpenFace
+def _trc_head(keep: int) -> str:
+    """The first ``keep`` lines of the TRC sample."""
+    return "\n".join(_trc_text().split("\n")[:keep]) + "\n"
 
 
 def _openface_text(rows: int = 2) -> str:
@@ -241,31 +57,101 @@ def _openface_text(rows: int = 2) -> str:
     return "\n".join(lines) + "\n"
 
 
-def test_openface_wrong_column_count(tmp_path):
-    path = tmp_path / "of.csv"
-    path.write_text(_openface_text() + "3, 0, 0.067, 0.9, 1\n")
-    _fails(path, line=4, match="expected 279 fields, got 5")
+def case(id: str, name: str, content: str | bytes | None, line: int | None, match, format: str | None = None):
+    """One malformed file: its name, its content (text, bytes, or None for no file at all), the line the error
+    names (None: no line applies), what the message says (a fragment or a tuple of them), the format asked for."""
+    return pytest.param(name, content, line, match, format, id=id)
 
 
-def test_openface_non_number(tmp_path):
-    path = tmp_path / "of.csv"
-    path.write_text(_openface_text().replace("1.5", "-nan(ind)", 1))
-    _fails(path, line=2, match="not a number: '-nan(ind)'")
+MALFORMED = [
+    # ------------------------------------------------------------ any format
+    *[case(f"missing-file-.{ext}", f"nope.{ext}", None, None, "no such file") for ext in ("txt", "trc", "c3d", "csv", "xyz")],
+    case("unknown-extension", "capture.bvh", "HIERARCHY\n", None, ("unknown capture format", "'.bvh'", "trc (.trc)")),
+    case("unknown-format-name", "capture.txt", "1 2 3\n", None, "unknown format 'fbx'", format="fbx"),
+    # ------------------------------------------------------------ text
+    case("text-wrong-column-count", "bad.txt", "# names: A B\n# rate: 30\n1 2 3 4 5 6\n1 2 3 4 5\n", 4, "expected 6 numbers"),
+    case("text-wrong-column-count-without-names", "bad.txt", "1 2 3 4 5 6\n\n1 2 3 4 5 6\n1 2 3\n", 4, "expected 6 numbers, got 3"),
+    case("text-not-a-multiple-of-three", "bad.txt", "# a comment\n1 2 3 4\n", 2, "not a multiple of 3"),
+    case("text-non-number", "bad.txt", "1 2 3\n4 five 6\n", 2, "not a number: 'five' (column 2)"),
+    case("text-bad-rate", "bad.txt", "# rate: fast\n1 2 3\n", 1, "rate is not a number"),
+    case("text-no-frames", "empty.txt", "# names: A B\n# rate: 15\n\n", None, "no frames"),
+    case("text-not-utf8", "binary.txt", b"1 2 3\n\xff\xfe\x00\n", 2, "not a text file"),
+    case("text-duplicate-names", "dup.txt", "# names: A A\n1 2 3 4 5 6\n", None, "duplicate marker names"),
+    # ------------------------------------------------------------ TRC
+    case("trc-too-few-values", "bad.trc", _trc_text() + "3\t0.067\t1\t2\t3\t4\t5\n", 9, "expected 8 fields"),
+    case("trc-too-many-values", "bad.trc", _trc_text() + "3\t0.067\t1\t2\t3\t4\t5\t6\t7\n", 9, "expected 8 fields"),
+    case(
+        "trc-non-number",
+        "bad.trc",
+        _trc_text().replace("2\t0.033\t1\t2\t3\t4", "2\t0.033\t1\t2\t3\tx4"),
+        8,
+        "not a number: 'x4' (column 6)",
+    ),
+    *[case(f"trc-header-cut-off-after-line-{keep}", "cut.trc", _trc_head(keep), keep + 1, "header cut off") for keep in (1, 2, 3, 4)],
+    case("trc-no-frames", "empty.trc", _trc_head(6), None, "no frames"),
+    case("trc-not-a-trc", "other.trc", "hello\tworld\n", 1, "PathFileType"),
+    case("trc-bad-rate", "rate.trc", _trc_text().replace("30\t30\t2", "abc\t30\t2"), 3, "DataRate is not a number"),
+    # ------------------------------------------------------------ CSV
+    case("csv-wrong-column-count", "bad.csv", "frame,time,A_x,A_y,A_z\n0,0.0,1,2,3\n1,0.1,1,2\n", 3, "expected 5 fields, got 4"),
+    case(
+        "csv-non-number",
+        "bad.csv",
+        "frame,time_s,x0,y0,z0\n0,0.0,1,2,3\n1,0.04,1,2,3\n2,0.08,1,oops,3\n",
+        4,
+        "not a number: 'oops' (column 4)",
+    ),
+    case("csv-no-frames", "empty.csv", "frame,time,A_x,A_y,A_z\n", None, "no frames"),
+    case("csv-empty-file", "nothing.csv", "", 1, "empty file"),
+    case("csv-unrecognised-header", "odd.csv", "frame,time,A_x,A_y,B_z\n0,0,1,2,3\n", 1, "unrecognised CSV header at column 3"),
+    case("csv-header-not-triplets", "odd.csv", "frame,A_x,A_y\n0,1,2\n", 1, "not a multiple of 3"),
+    case("csv-landmarks-out-of-order", "lm.csv", "frame,time_s,x0,y0,z0,x2,y2,z2\n0,0,1,2,3,4,5,6\n", 1, "landmark columns out of order"),
+    case("csv-dialect-mismatch", "named.csv", "frame,time,A_x,A_y,A_z\n0,0.0,1,2,3\n", 1, "not a landmarks CSV", format="landmarks"),
+    # ------------------------------------------------------------ OpenFace
+    case("openface-wrong-column-count", "of.csv", _openface_text() + "3, 0, 0.067, 0.9, 1\n", 4, "expected 279 fields, got 5"),
+    case("openface-non-number", "of.csv", _openface_text().replace("1.5", "-nan(ind)", 1), 2, "not a number: '-nan(ind)'"),
+    case("openface-no-frames", "of.csv", _openface_text(rows=0), None, "no frames"),
+    case("openface-lacks-landmarks", "of.csv", _openface_text().replace(", Z_67", ", Q_67"), 1, "lacks 3D landmark columns: Z_67"),
+    # ------------------------------------------------------------ C3D
+    case("c3d-not-a-c3d", "text.c3d", b"PathFileType\t4\t(X/Y/Z)\n" * 100, None, "corrupt or truncated C3D"),
+]  # fmt: skip
 
 
-def test_openface_no_frames(tmp_path):
-    path = tmp_path / "of.csv"
-    path.write_text(_openface_text(rows=0))
-    _fails(path, line=None, match="no frames")
+@pytest.mark.parametrize(("name", "content", "line", "match", "format"), MALFORMED)
+def test_malformed_file_is_a_one_line_error(tmp_path, name, content, line, match, format):
+    path = tmp_path / name
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    elif content is not None:
+        path.write_text(content)
+    _fails(path, line=line, match=match, format=format)
 
 
-def test_openface_lacks_landmarks(tmp_path):
-    path = tmp_path / "of.csv"
-    path.write_text(_openface_text().replace(", Z_67", ", Q_67"))
-    _fails(path, line=1, match="lacks 3D landmark columns: Z_67")
+@pytest.mark.parametrize(
+    ("name", "content"), [("good.trc", _trc_text()), ("of.csv", _openface_text())], ids=["trc", "openface"]
+)
+def test_the_samples_the_malformed_files_start_from_read(tmp_path, name, content):
+    path = tmp_path / name
+    path.write_text(content)
+    cap = read_capture(path)
+    assert cap.n_frames == 2
+    if name.endswith(".trc"):
+        assert cap.names == ["A", "B"] and cap.rate == 30.0
+    else:
+        assert cap.n_markers == 68
 
 
-# ---------------------------------------------------------------- C3D
+def test_directory_is_not_a_capture(tmp_path):
+    path = tmp_path / "dir.trc"
+    path.mkdir()
+    _fails(path, line=None, match="directory")
+
+
+def test_write_unknown_extension(tmp_path):
+    with pytest.raises(CaptureError, match="unknown capture format"):
+        write_capture(_small(), tmp_path / "out.fbx")
+
+
+# ---------------------------------------------------------------- C3D, cut from a written file
 
 
 def _written_c3d(tmp_path) -> bytes:
@@ -290,12 +176,6 @@ def test_c3d_truncated_data(tmp_path):
     _fails(path, line=None, match="truncated C3D file: 2 of 4 frames")
 
 
-def test_c3d_not_a_c3d(tmp_path):
-    path = tmp_path / "text.c3d"
-    path.write_bytes(b"PathFileType\t4\t(X/Y/Z)\n" * 100)
-    _fails(path, line=None, match="corrupt or truncated C3D")
-
-
 def test_c3d_garbage_parameters(tmp_path):
     data = bytearray(_written_c3d(tmp_path))
     data[512 + 4 : 1024] = bytes(range(256)) * 2  # scramble the parameter section after its header
@@ -303,4 +183,5 @@ def test_c3d_garbage_parameters(tmp_path):
     path.write_bytes(bytes(data))
     with pytest.raises(CaptureError) as err:
         read_capture(path)
-    assert "scrambled.c3d" in str(err.value)
+    assert str(err.value).startswith(f"{path}"), str(err.value)
+    assert "\n" not in str(err.value)
