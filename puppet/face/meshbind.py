@@ -22,7 +22,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from puppet.face.model import FaceModel
+from puppet.face.model import FaceModel, ModelError
 
 RIGID_FROM = 20.0
 """Distance (marker units, mm) to the nearest bound marker up to which a vertex follows the markers fully."""
@@ -224,3 +224,61 @@ def mesh_model(model: FaceModel, binding: MeshBinding) -> FaceModel:
         None if model.limits is None else model.limits.copy(),
         model.max_norm,
     )
+
+
+MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
+"""File suffixes read as a mesh (by ``facepuppet retarget``; anything else is a capture)."""
+
+
+def read_marker_map(path: str | Path, what: str) -> dict:
+    """A JSON object ``{"MARKER": ...}`` from ``path`` (a correspondence or landmarks file); a ModelError naming
+    the file when it is missing or not one."""
+    import json
+
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ModelError(f"{path}: no such {what} file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ModelError(f"{path}: not a JSON {what} file: {exc}") from None
+    if not isinstance(data, dict) or not data:
+        raise ModelError(f'{path}: a {what} file is a JSON object {{"MARKER": ...}}, one entry a marker')
+    return data
+
+
+def bind_mesh_file(
+    model: FaceModel,
+    mesh_path: str | Path,
+    correspondence: str | Path | None = None,
+    landmarks: str | Path | None = None,
+) -> tuple[FaceModel, MeshBinding, int, int]:
+    """Bind the mesh file at ``mesh_path`` to ``model``'s markers by a correspondence or a landmarks file and
+    return the mesh face, its binding and the mesh's vertex and triangle counts. Every failure is a ModelError
+    naming the file and what to give instead."""
+    target = Path(mesh_path)
+    try:
+        verts, faces = load_mesh(target)
+    except FileNotFoundError:
+        raise ModelError(f"{target}: no such mesh file") from None
+    except Exception as exc:  # trimesh raises many kinds on a bad file
+        raise ModelError(f"{target}: cannot read the mesh: {exc}") from None
+    corr = read_marker_map(correspondence, "correspondence") if correspondence else None
+    lms = read_marker_map(landmarks, "landmarks") if landmarks else None
+    names = model.names
+    if corr is None and lms is None:
+        raise ModelError(
+            f"{target}: a mesh needs --correspondence FILE.json (every marker's vertex index, "
+            '{"NOSE_TIP": 4, ...}) or --landmarks FILE.json (three or more markers, each a vertex index or '
+            f"an [x, y, z] point on the mesh) to be bound; the model's markers are {', '.join(names[:6])}, ..."
+        )
+    try:
+        if corr is not None:
+            corr = {str(k): int(v) for k, v in corr.items()}
+        binding = bind_markers(
+            verts, faces, model.mean.reshape(-1, 3), correspondence=corr, names=names, landmarks=lms
+        )
+        face = mesh_model(model, binding)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelError(f"{target}: cannot bind the markers: {exc.args[0] if exc.args else exc}") from None
+    face.metadata["source_mesh"] = target.name
+    return face, binding, len(verts), len(faces)

@@ -15,11 +15,12 @@ and retargeting commutes with mirroring (``retarget(mirror(model), mirror(T)) ==
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import numpy as np
 
 from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout, layout_from_json
-from puppet.face.model import FaceModel
+from puppet.face.model import FaceModel, ModelError
 
 REGULARISATION = 0.05
 """Weight of the pull towards the global affine fit, relative to the neighbourhood's mean squared offset."""
@@ -179,3 +180,20 @@ def retarget(
         None if model.limits is None else model.limits.copy(),
         model.max_norm,
     )
+
+
+def capture_neutral(model: FaceModel, capture, frame: int = 0) -> np.ndarray:
+    """The (M, 3) neutral of ``capture`` at ``frame`` in ``model``'s marker order, for :func:`retarget`; a
+    ModelError naming the capture when the frame is out of range or lacks one of the model's markers."""
+    where = {n: i for i, n in enumerate(capture.names)}
+    src = Path(capture.source).name if capture.source else "the capture"
+    if not 0 <= frame < capture.n_frames:
+        raise ModelError(f"--frame {frame} is outside {src} (0..{capture.n_frames - 1})")
+    missing = [n for n in model.names if n not in where]
+    if missing:
+        raise ModelError(f"{src}: lacks the model's markers {', '.join(missing)}")
+    neutral = capture.frames[frame][[where[n] for n in model.names]]
+    gaps = [n for n, p in zip(model.names, neutral, strict=True) if not np.all(np.isfinite(p))]
+    if gaps:
+        raise ModelError(f"{src}: frame {frame} lacks {', '.join(gaps)}; choose another --frame")
+    return neutral

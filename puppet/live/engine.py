@@ -17,7 +17,8 @@ import numpy as np
 
 from devices.events import STATUS
 from puppet.face.model import FaceModel
-from puppet.live.mapping import Mapping, MappingState
+from puppet.live.evaluator import MappingState
+from puppet.live.mapping import Mapping
 
 LATENCY_FRAMES = 20_000
 """Latency figures cover the most recent frames only, so a long session's memory stays bounded."""
@@ -88,7 +89,7 @@ class Engine:
         self.rate = float(rate)
         self.period = 1.0 / self.rate
         self.clamp = clamp
-        self.state: MappingState = mapping.compile(model.k, poses)
+        self.state = MappingState(mapping, model.k, poses)
         self.driven = mapping.driven_components(model.k)
         self.base = np.zeros(model.k)
         self.stats = FrameStats()
@@ -97,7 +98,6 @@ class Engine:
         self.coefficients = np.zeros(model.k, dtype=np.float32)
         self._next_t: float | None = None
         self._pending: list = []
-        self._last_steps: list[tuple[float, np.ndarray]] = []
 
     def step(self, events: Iterable, t: float, now: float | None = None) -> np.ndarray:
         """One frame at time ``t``: apply ``events`` (ControlEvent-like: device, control, value, t, kind) in
@@ -177,18 +177,7 @@ class Engine:
                 self.stats.late_frames += 1
             steps.append((t, self.step(due, t, now), due))
             self._next_t = t + self.period
-        shown = [(t, c) for t, c, _ in steps]
-        self._last_steps = (self._last_steps + shown)[-2:]
         return steps
-
-    def display(self, now: float) -> np.ndarray:
-        """The coefficients to show at ``now``: the last two steps interpolated (a display faster than the
-        engine sees motion between steps), or the last step."""
-        if len(self._last_steps) < 2:
-            return self.coefficients
-        (t0, c0), (t1, c1) = self._last_steps
-        w = min(max((now - t1) / self.period, 0.0), 1.0)
-        return (c0 + (c1 - c0) * np.float32(w)).astype(np.float32) if w < 1.0 else c1
 
     def run(
         self,

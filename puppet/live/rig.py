@@ -107,14 +107,14 @@ class LiveRig:
 
     def poll(self, now: float | None = None) -> np.ndarray:
         """Drain the queue and advance the engine to the clock (as many steps as have come due); returns the
-        (k,) coefficients to show now, interpolated between the last two steps."""
+        (k,) coefficients of the latest step (never an interpolation, which would show the face a step late)."""
         events = self.events.drain()
         self.last_events = events
         if self.keep_log:
             self.log.extend(events)
         now = self.clock() if now is None else now
         self.last_steps = self.engine.advance(events, now)
-        return self.engine.display(now)
+        return self.engine.coefficients
 
     def keyboard(self):
         """The keyboard fader box among the devices, if one is open (the window feeds it keys)."""

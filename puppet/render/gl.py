@@ -69,10 +69,6 @@ def _mat(m: np.ndarray) -> bytes:
     return np.ascontiguousarray(m.T, dtype=np.float32).tobytes()
 
 
-def _srgb_to_linear(c: Sequence[float]) -> tuple[float, float, float]:
-    return tuple(float(v) ** 2.2 for v in c)  # type: ignore[return-value]
-
-
 # ------------------------------------------------------------------------------------------------------ renderer
 class FaceRenderer:
     """One face model on the GPU: its basis uploaded once, drawn as a lit surface or the marker wireframe.

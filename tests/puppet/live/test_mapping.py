@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from puppet.live.evaluator import MappingState
 from puppet.live.mapping import MappingError, load_mapping, parse_mapping
 
 MAPPINGS = Path(__file__).resolve().parents[3] / "mappings"
@@ -17,7 +18,7 @@ def one(entry: str, extra: str = "", k: int = 6):
 
 
 def run(mapping, events, frames=1, k=6):
-    st = mapping.compile(k)
+    st = MappingState(mapping, k)
     for ev in events:
         st.feed(*ev)
     out = None
@@ -183,7 +184,7 @@ def test_two_d_control_on_two_components_limited_to_a_circle():
 
 def test_relative_encoder_accumulates_steps():
     m = one('control = "enc"\ntarget = "pc1"\noutput = [-3.0, 3.0]\nstep = 0.05')
-    st = m.compile(6)
+    st = MappingState(m, 6)
     for _ in range(4):
         st.feed("d", "enc", 1.0, "relative")
     # starts at the middle of the input range, 4 steps of 5% up
@@ -196,7 +197,7 @@ def test_momentary_button_with_attack_and_release():
     m = one(
         'control = "b"\ntarget = "pc4"\noutput = [0.0, 2.0]\nbutton = "momentary"\nattack = 0.1\nrelease = 0.2'
     )
-    st = m.compile(6)
+    st = MappingState(m, 6)
     st.feed("d", "b", 1.0, "button")
     levels = [st.evaluate(DT)[3] for _ in range(8)]
     assert levels[0] == pytest.approx(2.0 * (DT / 0.1))
@@ -209,7 +210,7 @@ def test_momentary_button_with_attack_and_release():
 
 def test_toggle_button_flips_on_each_press():
     m = one('control = "b"\ntarget = "pc1"\noutput = [0.0, 1.0]\nbutton = "toggle"')
-    st = m.compile(6)
+    st = MappingState(m, 6)
     st.feed("d", "b", 1.0, "button")
     st.feed("d", "b", 0.0, "button")
     assert st.evaluate(DT)[0] == 1.0
@@ -219,7 +220,7 @@ def test_toggle_button_flips_on_each_press():
 
 def test_one_euro_smoothing_reduces_jitter_and_follows_a_step():
     m = one('control = "f"\ntarget = "pc1"\noutput = [0.0, 1.0]\nsmoothing = { min_cutoff = 1.0, beta = 0.0 }')
-    st = m.compile(6)
+    st = MappingState(m, 6)
     rng = np.random.default_rng(0)
     raw, smooth = [], []
     for _ in range(600):
@@ -234,7 +235,7 @@ def test_one_euro_smoothing_reduces_jitter_and_follows_a_step():
     assert last == pytest.approx(1.0, abs=1e-3)
     # beta raises the cutoff with speed: a fast move lags less
     fast = one('control = "f"\ntarget = "pc1"\noutput = [0.0, 1.0]\nsmoothing = { min_cutoff = 1.0, beta = 5.0 }')
-    a, b = m.compile(6), fast.compile(6)
+    a, b = MappingState(m, 6), MappingState(fast, 6)
     for s in (a, b):
         s.feed("d", "f", 0.0)
         s.evaluate(DT)
@@ -244,7 +245,7 @@ def test_one_euro_smoothing_reduces_jitter_and_follows_a_step():
 
 def test_soft_takeover_waits_for_the_fader_to_cross():
     m = one('control = "f"\ntarget = "pc1"\noutput = [-3.0, 3.0]\ntakeover = "pickup"')
-    st = m.compile(6)
+    st = MappingState(m, 6)
     st.reset(current=np.array([1.5, 0, 0, 0, 0, 0]))
     st.feed("d", "f", 0.1)  # fader far below the current value
     assert st.evaluate(DT)[0] == pytest.approx(1.5)
