@@ -19,7 +19,7 @@ import numpy as np
 
 from devices.base import Device, DeviceError, DeviceInfo, DeviceSpec
 from devices.events import Clock, ControlEvent, EventQueue
-from puppet.resources import resolve
+from puppet.resources import resolve, shipped_names
 
 SCRIPT_VERSION = 1
 WAVES = ("sine", "triangle", "square", "saw", "ramp", "steps", "noise", "constant")
@@ -116,7 +116,8 @@ def load_script(path: str | Path) -> Script:
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise DeviceError(f"{path}: no such simulation script") from None
+        known = ", ".join(shipped_names("script"))
+        raise DeviceError(f"{path}: no such simulation script; give a path or a shipped one ({known})") from None
     except tomllib.TOMLDecodeError as exc:
         raise DeviceError(f"{path}: not valid TOML: {exc}") from None
 

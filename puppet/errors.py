@@ -37,5 +37,5 @@ class FacepuppetError(Exception):
         return self.args[0] if self.args else ""
 
 
-class UsageError(FacepuppetError):
+class UsageError(FacepuppetError, ValueError):
     """An option or a combination of options that cannot work (what was asked and what to ask instead)."""

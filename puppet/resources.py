@@ -68,10 +68,20 @@ def shipped(kind: str, name: str) -> Path | None:
     return None
 
 
+_MARKS = {"mapping": "[[map]]", "script": "[[control]]"}
+"""Mappings and simulation scripts share a folder; each kind is told by the table it is made of."""
+
+
+def _is_kind(kind: str, path: Path) -> bool:
+    mark = _MARKS.get(kind)
+    return mark is None or mark in path.read_text(encoding="utf-8", errors="replace")
+
+
 def shipped_names(kind: str) -> list[str]:
     """The names of every shipped file of ``kind``, without extension (for error messages and help)."""
     folder, suffixes = KINDS[kind]
-    return sorted(p.stem for p in _folder(folder).iterdir() if p.suffix in suffixes and p.is_file())
+    files_ = [p for p in _folder(folder).iterdir() if p.suffix in suffixes and p.is_file()]
+    return sorted(p.stem for p in files_ if _is_kind(kind, p))
 
 
 def resolve(kind: str, text: str | Path) -> Path:

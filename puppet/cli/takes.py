@@ -215,7 +215,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.face:
         from puppet.resources import resolve
 
-        right = FaceModel.load(resolve("face", args.face))
+        right = FaceModel.load(resolve("face", args.face), what="face")
     try:
         check_model(take, model)
         path = export_take(

@@ -376,13 +376,18 @@ class FaceModel:
         )
 
     @classmethod
-    def load(cls, path: str | Path) -> FaceModel:
-        """Read a model written by :meth:`save`; a newer format version or a missing array is a ModelError."""
+    def load(cls, path: str | Path, what: str = "model") -> FaceModel:
+        """Read a model written by :meth:`save`; a newer format version or a missing array is a ModelError.
+        ``what`` names the file in messages (``"face"`` for a new face)."""
         path = Path(path)
         try:
             data = np.load(path, allow_pickle=False)
         except FileNotFoundError:
-            raise ModelError(f"{path}: no such model file") from None
+            from puppet.resources import shipped_names
+
+            shipped = ", ".join(shipped_names(what)) if what in ("face", "model") else ""
+            fix = f"; give a path, or a shipped {what}: {shipped}" if shipped else ""
+            raise ModelError(f"{path}: no such {what} file{fix}") from None
         except (OSError, ValueError) as exc:
             raise ModelError(f"{path}: not a facepuppet model (.npz): {exc}") from None
         with data:

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from devices.events import STATUS
+from puppet.errors import UsageError
 from puppet.face.model import FaceModel
 from puppet.live.evaluator import MappingState
 from puppet.live.mapping import Mapping
@@ -83,7 +84,7 @@ class Engine:
         poses: dict[str, np.ndarray] | None = None,
     ) -> None:
         if not 1.0 <= rate <= MAX_RATE:
-            raise ValueError(f"frame rate must be between 1 and {MAX_RATE:g} Hz, got {rate:g}")
+            raise UsageError(f"the engine's frame rate must be between 1 and {MAX_RATE:g} Hz, got {rate:g}")
         self.model = model
         self.mapping = mapping
         self.rate = float(rate)

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from puppet.errors import FacepuppetError
+from puppet.resources import shipped_names
 
 MAPPING_VERSION = 1
 CURVES = ("linear", "expo", "s-curve", "points")
@@ -153,7 +154,10 @@ def load_mapping(path: str | Path, k: int | None = None) -> Mapping:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise MappingError(
-            str(path), "file", "no such mapping file", "check the path (mappings/ has examples)"
+            str(path),
+            "file",
+            "no such mapping file",
+            f"give a path, or a shipped mapping: {', '.join(shipped_names('mapping'))}",
         ) from None
     return parse_mapping(text, str(path), k)
 

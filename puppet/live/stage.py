@@ -60,7 +60,7 @@ def open_stage(
         sc = scores(fm, result.capture)
         rate = cap.rate
     if face:
-        new = FaceModel.load(face)
+        new = FaceModel.load(face, what="face")
         if is_mesh_face(new) and not faces_match(new, fm):
             raise ModelError(
                 f"{face}: this mesh face was made from another model (or has {new.k} components, not {fm.k}); "
