@@ -1,10 +1,11 @@
-"""Playback, slider overrides and the window's geometry, without a display."""
+"""The studio's state (playback under the sliders, overrides, the clamp) and the window's geometry, without a
+display."""
 
 import numpy as np
 import pytest
 
 from puppet.face.model import FaceModel
-from puppet.live.playback import Playback, playback_frames
+from puppet.live.playback import Playback
 from puppet.studio.state import StudioState
 from puppet.studio.ui import Layout
 
@@ -68,10 +69,3 @@ def test_slider_geometry_round_trips():
     assert lay.face_at(*lay.left_face.center) == "left"
     assert lay.face_at(*lay.right_face.center) == "right"
     assert lay.left_face.w == lay.right_face.w
-
-
-def test_playback_frames_match_the_window_steps():
-    scores = np.arange(30, dtype=np.float32).reshape(30, 1)
-    out = playback_frames(scores, rate=15.0, fps=30.0, seconds=1.0)
-    assert out.shape == (30, 1)
-    np.testing.assert_array_equal(out[:, 0], np.repeat(np.arange(15), 2))

@@ -1,0 +1,72 @@
+"""One error root: every error a user can cause derives from FacepuppetError, and the CLI turns any of them into
+one line on stderr and exit status 2."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import pkgutil
+
+import pytest
+
+import devices
+import puppet
+from puppet.cli.main import main
+from puppet.errors import FacepuppetError, UsageError
+
+
+def _error_classes() -> dict[str, type]:
+    found = {}
+    for pkg in (puppet, devices):
+        for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
+            if info.name.endswith("__main__"):
+                continue
+            try:
+                mod = importlib.import_module(info.name)
+            except ImportError:  # a backend whose system library is missing here
+                continue
+            for name, obj in vars(mod).items():
+                if inspect.isclass(obj) and issubclass(obj, Exception) and obj.__module__ == mod.__name__:
+                    found[f"{mod.__name__}.{name}"] = obj
+    return found
+
+
+def test_every_error_class_derives_from_the_one_root():
+    classes = _error_classes()
+    assert len(classes) >= 8
+    stray = [n for n, c in classes.items() if n.endswith("Error") and not issubclass(c, FacepuppetError)]
+    assert not stray, f"error classes outside FacepuppetError: {', '.join(stray)}"
+    names = [n.rsplit(".", 1)[1] for n in classes]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    assert not twice, f"error classes defined twice: {', '.join(twice)}"
+
+
+def test_the_message_carries_file_line_and_fix():
+    err = FacepuppetError("unknown curve 'wobbly'", file="faders.toml", line=12, fix="use linear or expo")
+    assert str(err) == "faders.toml:12: unknown curve 'wobbly'; use linear or expo"
+    assert (err.file, err.line, err.fix) == ("faders.toml", 12, "use linear or expo")
+    assert str(FacepuppetError("no display")) == "no display"
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["record", "--device", "sim://nosuch_script", "--seconds", "1", "-o", "{tmp}/a.take"], "sim_demo"),
+        (["record", "--device", "sim://sim_demo", "--mapping", "nosuch", "--seconds", "1"], "sim_default"),
+        (["record", "--device", "sim://sim_demo", "--seconds", "1", "--rate", "500"], "between 1 and 240"),
+        (["record", "--device", "nonsense", "--seconds", "1"], "scheme://target"),
+        (["render", "-o", "{tmp}/x.png", "--face", "nosuch"], "no such face file"),
+        (["analyze", "{tmp}/nosuch.trc"], "no such file"),
+        (["export", "{tmp}/nosuch.take", "--to", "{tmp}/x.csv"], "no such take"),
+    ],
+)
+def test_the_cli_turns_every_error_into_one_line_and_exit_2(argv, says, tmp_path, capsys):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("facepuppet: error: ") and says in lines[0], err
+
+
+def test_usage_errors_are_also_value_errors():
+    assert issubclass(UsageError, ValueError) and issubclass(UsageError, FacepuppetError)
