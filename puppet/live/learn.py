@@ -10,6 +10,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from devices.events import STATUS
+
 MOVE_THRESHOLD = 0.15
 """How far (in the control's normalised units) a continuous control must move to count as the one meant."""
 
@@ -31,7 +33,7 @@ def detect_control(events, deadline: float, clock=time.monotonic) -> Learned | N
     span: dict[tuple[str, str], list[float]] = {}
     while clock() < deadline:
         ev = events.get(timeout=0.05)
-        if ev is None or ev.control == "__status__":
+        if ev is None or ev.control == STATUS:
             continue
         key = (ev.device, ev.control)
         if ev.kind in ("button", "relative"):
