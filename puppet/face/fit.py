@@ -15,7 +15,7 @@ import numpy as np
 from puppet.capture.capture import Capture
 from puppet.capture.clean import CleanResult, clean
 from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout, layout_to_json
-from puppet.face.model import FORMAT_VERSION, FaceModel, file_hash
+from puppet.face.model import FORMAT_VERSION, FaceModel, ModelError, file_hash
 
 AXES = "xyz"
 
@@ -184,3 +184,156 @@ def scores(model: FaceModel, capture: Capture) -> np.ndarray:
     order = [capture.index(n) for n in model.names]
     flat = capture.frames[:, order].reshape(capture.n_frames, -1)
     return model.project(flat)
+
+
+# ---------------------------------------------------------------------------------------------------- rigs
+def fit_rig_space(
+    weights: np.ndarray,
+    deltas: np.ndarray,
+    neutral: np.ndarray,
+    k: int | None = None,
+    variance: float = 0.99,
+    metadata: dict | None = None,
+) -> FaceModel:
+    """The paper's PCA of a rig performance's geometry, fitted exactly without forming the geometry.
+
+    Every frame's face is ``neutral + w @ B`` (``w`` the frame's R rig weights, ``B`` the (R, D) expression
+    displacements), so the centred geometry is ``W_c B`` and its principal directions lie in the row space of
+    ``B``: with the metric ``G = B B^T = L L^T`` and the weights' covariance ``C``, the eigenvectors ``v`` of
+    ``L^T C L`` give rig directions ``a = L^-T v`` whose geometry ``a B`` is orthonormal and whose eigenvalues are
+    the geometry's variances. This is the dense fit (D = 3V values a frame) at the cost of an R x R problem, and
+    the components come out as rig weights too: ``rig_components[i] = stddev[i] * a_i``.
+    """
+    W = np.asarray(weights, dtype=np.float64)
+    if W.ndim != 2 or W.shape[0] < 2:
+        raise ModelError(f"need at least 2 frames of rig weights to fit a model, got shape {W.shape}")
+    ok = np.isfinite(W).all(axis=1)
+    if ok.sum() < 2:
+        raise ModelError("fewer than 2 frames have every rig weight; nothing to fit")
+    W = W[ok]
+    n, r = W.shape
+    if np.ptp(W, axis=0).max() < 1e-9:
+        raise ModelError("nothing moves: every frame of the performance has the same rig weights")
+    B = np.asarray(deltas, dtype=np.float64).reshape(r, -1)
+    G = B @ B.T
+    G += np.eye(r) * (1e-12 * max(float(np.trace(G)), 1e-300))  # shapes that never move anything stay solvable
+    L = np.linalg.cholesky(G)
+    w_mean = W.mean(axis=0)
+    Wc = W - w_mean
+    C = (Wc.T @ Wc) / (n - 1)
+    M = L.T @ C @ L
+    var, V = np.linalg.eigh(M)
+    order = np.argsort(var)[::-1]
+    var, V = np.maximum(var[order], 0.0), V[:, order]
+    total = float(np.trace(C @ G))
+    if total <= 0:
+        raise ModelError("nothing moves: every frame of the performance has the same rig weights")
+    if k is None:
+        cum = np.cumsum(var) / total
+        k = int(np.searchsorted(cum, min(variance, cum[-1]) - 1e-12) + 1)
+    k = int(min(max(k, 1), r, n - 1))
+    A = np.linalg.solve(L.T, V[:, :k]).T  # (k, R): rig directions of unit geometry
+    comps = A @ B
+    # sign: positive coefficients raise the rig shape each component moves most (PC1 opens the jaw)
+    signs = np.sign(A[np.arange(k), np.argmax(np.abs(A), axis=1)])
+    signs[signs == 0] = 1.0
+    A *= signs[:, None]
+    comps *= signs[:, None]
+    std = np.sqrt(var[:k])
+    mean = np.asarray(neutral, dtype=np.float64).reshape(-1) + w_mean @ B
+    meta = dict(metadata or {})
+    meta.setdefault("solver", "rig-space")
+    meta.setdefault("n_frames", n)
+    return FaceModel(mean, comps, std, var[:k] / total, meta, rig_mean=w_mean, rig_components=A * std[:, None])
+
+
+def rig_scores(model: FaceModel, weights: np.ndarray, deltas: np.ndarray) -> np.ndarray:
+    """Each frame's coefficients in sigma for rig weights (N, R): the projection of its geometry onto the
+    components, worked out in rig space (``(w - rig_mean) B B^T a_i / s_i``)."""
+    W = np.asarray(weights, dtype=np.float64)
+    r = W.shape[1]
+    B = np.asarray(deltas, dtype=np.float64).reshape(r, -1)
+    G = B @ B.T
+    A = model.rig_components / model.stddev[:, None]
+    return ((W - model.rig_mean) @ G @ A.T) / model.stddev
+
+
+SHAPE_WORDS: dict[str, str] = {
+    "jawOpen": "opens the jaw",
+    "jawForward": "pushes the jaw forward",
+    "jawLeft": "moves the jaw sideways",
+    "jawRight": "moves the jaw sideways",
+    "mouthClose": "closes the lips over an open jaw",
+    "mouthFunnel": "funnels the lips",
+    "mouthPucker": "puckers the lips",
+    "mouthLeft": "pulls the mouth sideways",
+    "mouthRight": "pulls the mouth sideways",
+    "mouthSmile": "smiles",
+    "mouthFrown": "frowns",
+    "mouthDimple": "dimples the mouth corners",
+    "mouthStretch": "stretches the mouth",
+    "mouthRollLower": "rolls the lower lip in",
+    "mouthRollUpper": "rolls the upper lip in",
+    "mouthShrugLower": "raises the lower lip",
+    "mouthShrugUpper": "raises the upper lip",
+    "mouthPress": "presses the lips",
+    "mouthLowerDown": "lowers the lower lip",
+    "mouthUpperUp": "raises the upper lip",
+    "browDown": "lowers the brows",
+    "browInnerUp": "raises the inner brows",
+    "browOuterUp": "raises the outer brows",
+    "cheekPuff": "puffs the cheeks",
+    "cheekSquint": "squints the cheeks",
+    "cheekRaiser": "raises the cheeks",
+    "noseSneer": "sneers",
+    "eyeBlink": "closes the eyes",
+    "eyeSquint": "squints",
+    "eyeWide": "widens the eyes",
+    "eyeLookDown": "looks down",
+    "eyeLookUp": "looks up",
+    "eyeLookIn": "looks sideways",
+    "eyeLookOut": "looks sideways",
+    "PupilDilate": "dilates the pupils",
+}
+"""What each rig shape does, in words (shape names without their ``_L``/``_R`` side)."""
+
+
+@dataclass(frozen=True)
+class RigReading:
+    """What one component of a rig model does: its share of variance, the rig weights it moves most per sigma
+    (largest first) and a reading in words."""
+
+    index: int
+    variance_ratio: float
+    top_shapes: list[tuple[str, float]]
+    reading: str
+
+
+def _base(shape: str) -> str:
+    return shape[:-2] if shape.endswith(("_L", "_R")) else shape
+
+
+def describe_rig(model: FaceModel, n: int | None = None, top: int = 5) -> list[RigReading]:
+    """Read each of the first ``n`` components of a rig model in rig terms ("jawOpen 0.62, mouthLowerDown_L
+    0.21, ...": weight change per sigma) and in words, from the shapes carrying most of its weight."""
+    if not model.has_rig:
+        raise ModelError("this model has no rig weights to read")
+    names = model.rig_names or [f"shape{i + 1}" for i in range(model.rig_mean.size)]
+    out = []
+    for i in range(model.k if n is None else min(n, model.k)):
+        row = model.rig_components[i]
+        order = np.argsort(-np.abs(row))
+        tops = [(names[j], float(row[j])) for j in order[:top]]
+        words: list[str] = []
+        biggest = abs(row[order[0]]) or 1.0
+        for j in order[:4]:
+            if abs(row[j]) < 0.35 * biggest:
+                break
+            base = _base(names[j])
+            phrase = SHAPE_WORDS.get(base, base)
+            if row[j] < 0:
+                phrase = f"undoes '{phrase}'"
+            if phrase not in words:
+                words.append(phrase)
+        out.append(RigReading(i + 1, float(model.explained_variance_ratio[i]), tops, ", ".join(words)))
+    return out

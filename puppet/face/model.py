@@ -157,7 +157,11 @@ def pick_solver(n: int, d: int, k: int | None) -> str:
 class FaceModel:
     """A fitted PCA face: ``mean`` (D,), ``components`` (k, D) orthonormal rows, ``stddev`` (k,) in the data's
     units, ``explained_variance_ratio`` (k,), the valid space (``limits`` in sigma per component and
-    ``max_norm``, the Mahalanobis radius), and ``metadata`` (names, links, rate, units, source and its hash)."""
+    ``max_norm``, the Mahalanobis radius), and ``metadata`` (names, links, rate, units, source and its hash).
+
+    A model fitted on a rig's geometry also holds the same components as rig weights: ``rig_mean`` (R,) and
+    ``rig_components`` (k, R), so that ``rig_mean + c @ rig_components`` are the rig weights of the face ``c``
+    (``metadata["rig"]`` names the rig and its R shapes)."""
 
     mean: np.ndarray
     components: np.ndarray
@@ -166,6 +170,8 @@ class FaceModel:
     metadata: dict = field(default_factory=dict)
     limits: np.ndarray | None = None
     max_norm: float | None = None
+    rig_mean: np.ndarray | None = None
+    rig_components: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.mean = np.asarray(self.mean, dtype=np.float64).ravel()
@@ -183,6 +189,15 @@ class FaceModel:
         if self.max_norm is None:
             self.max_norm = chi_quantile(k) if k else 0.0
         self.max_norm = float(self.max_norm)
+        if (self.rig_mean is None) != (self.rig_components is None):
+            raise ModelError("a rig model needs both rig_mean and rig_components")
+        if self.rig_mean is not None:
+            self.rig_mean = np.asarray(self.rig_mean, dtype=np.float64).ravel()
+            self.rig_components = np.atleast_2d(np.asarray(self.rig_components, dtype=np.float64))
+            if self.rig_components.shape != (k, self.rig_mean.size):
+                raise ModelError(
+                    f"rig_components must be (k, R) = ({k}, {self.rig_mean.size}), got {self.rig_components.shape}"
+                )
         self._bases: dict[np.dtype, np.ndarray] = {}
         self._proj: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -196,6 +211,24 @@ class FaceModel:
     def dim(self) -> int:
         """D, the number of values in a face (3 per marker)."""
         return int(self.components.shape[1])
+
+    @property
+    def has_rig(self) -> bool:
+        """Whether the components are also held as rig weights (a model fitted on a rig's geometry)."""
+        return self.rig_mean is not None
+
+    @property
+    def rig_names(self) -> list[str]:
+        """The rig's shape names, in the order of ``rig_mean`` (empty without a rig)."""
+        return list((self.metadata.get("rig") or {}).get("shapes") or [])
+
+    def rig_weights(self, c: np.ndarray, clip: bool = True) -> np.ndarray:
+        """The rig weights of the face with coefficients ``c`` (k,) or (B, k): ``rig_mean + c @ rig_components``,
+        clipped to [0, 1] (the range a blendshape character takes) unless ``clip`` is False."""
+        if self.rig_mean is None:
+            raise ModelError("this model has no rig weights: fit it from a rig capture (an ARKit capture)")
+        w = self.rig_mean + np.asarray(c, dtype=np.float64) @ self.rig_components
+        return np.clip(w, 0.0, 1.0) if clip else w
 
     @property
     def names(self) -> list[str]:
@@ -373,6 +406,7 @@ class FaceModel:
             limits=self.limits,
             max_norm=np.array(self.max_norm),
             metadata=np.array(json.dumps(meta, sort_keys=True)),
+            **self._rig_arrays(),
         )
 
     @classmethod
@@ -413,7 +447,14 @@ class FaceModel:
                 meta,
                 data.get("limits"),
                 float(data["max_norm"]) if "max_norm" in data else None,
+                data.get("rig_mean"),
+                data.get("rig_components"),
             )
+
+    def _rig_arrays(self) -> dict[str, np.ndarray]:
+        if self.rig_mean is None:
+            return {}
+        return {"rig_mean": self.rig_mean, "rig_components": self.rig_components}
 
     def hash(self) -> str:
         """SHA-256 of the model's arrays, so a take can say which face it was made with."""
