@@ -1,7 +1,8 @@
 """Capture file readers and writers: one entry point that picks the format by extension or by name.
 
-Everything downstream works on :class:`puppet.capture.Capture`, so a new format only needs a reader and a writer
-registered in :data:`FORMATS`.
+Everything downstream works on :class:`puppet.capture.Capture` (marker positions) or, for ARKit performances,
+:class:`puppet.capture.weights.WeightCapture` (blendshape weights), so a new format only needs a reader and a
+writer registered in :data:`FORMATS`.
 """
 
 from __future__ import annotations
@@ -11,7 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from puppet.capture.capture import Capture, CaptureError
-from puppet.capture.formats import c3d, csv, openface, text, trc
+from puppet.capture.formats import c3d, csv, livelinkface, openface, text, trc
+from puppet.capture.weights import WeightCapture
 
 
 @dataclass(frozen=True)
@@ -20,8 +22,8 @@ class Format:
 
     name: str
     extensions: tuple[str, ...]
-    read: Callable[[str | Path], Capture]
-    write: Callable[[Capture, str | Path], None] | None
+    read: Callable[[str | Path], Capture | WeightCapture]
+    write: Callable[[Capture | WeightCapture, str | Path], None] | None
     module: object
     description: str
 
@@ -37,9 +39,18 @@ FORMATS: dict[str, Format] = {
         ),
         Format("landmarks", (), csv.read_landmarks, csv.write_landmarks, csv, "CSV frame,time_s,x0,y0,z0,..."),
         Format("openface", (), openface.read, openface.write, openface, "OpenFace 2.0 FeatureExtraction CSV"),
+        Format(
+            "livelinkface",
+            (),
+            livelinkface.read,
+            livelinkface.write,
+            livelinkface,
+            "Live Link Face or ARKit blendshape CSV (weights, head and eye rotations)",
+        ),
     )
 }
-"""Known formats by name. ``.csv`` files are sniffed: named, landmark and OpenFace CSV all read as ``csv``."""
+"""Known formats by name. ``.csv`` files are sniffed: named, landmark, OpenFace and Live Link Face CSV all read as
+``csv`` (the last as a :class:`WeightCapture`)."""
 
 
 def _known() -> str:
@@ -68,8 +79,11 @@ def format_for(path: str | Path, format: str | None = None) -> Format:
     raise CaptureError(path, f"unknown capture format ({what}); known formats: {_known()}")
 
 
-def read_capture(path: str | Path, format: str | None = None) -> Capture:
-    """Read a capture file in any known format, chosen by extension or ``format``, with ``source`` set to it."""
+def read_capture(path: str | Path, format: str | None = None) -> Capture | WeightCapture:
+    """Read a capture file in any known format, chosen by extension or ``format``, with ``source`` set to it.
+
+    Marker files give a :class:`Capture`; Live Link Face and ARKit weight CSVs a :class:`WeightCapture`.
+    """
     p = Path(path)
     if not p.exists():
         raise CaptureError(path, "no such file")
@@ -81,12 +95,33 @@ def read_capture(path: str | Path, format: str | None = None) -> Capture:
     return capture
 
 
-def write_capture(capture: Capture, path: str | Path, format: str | None = None) -> None:
-    """Write a capture in the format chosen by the extension of ``path`` or by ``format``."""
+def write_capture(capture: Capture | WeightCapture, path: str | Path, format: str | None = None) -> None:
+    """Write a capture in the format chosen by the extension of ``path`` or by ``format``.
+
+    A :class:`WeightCapture` is written as Live Link Face CSV (``livelinkface``, or any ``.csv``).
+    """
     fmt = format_for(path, format)
     if fmt.write is None:
         raise CaptureError(path, f"the {fmt.name} format cannot be written")
+    if isinstance(capture, WeightCapture):
+        if fmt.name in ("csv", "livelinkface"):
+            livelinkface.write(capture, path)
+            return
+        raise CaptureError(
+            path,
+            f"the {fmt.name} format holds marker positions, not blendshape weights; "
+            "write a weight capture as livelinkface (.csv)",
+        )
     fmt.write(capture, path)
 
 
-__all__ = ["FORMATS", "Capture", "CaptureError", "Format", "format_for", "read_capture", "write_capture"]
+__all__ = [
+    "FORMATS",
+    "Capture",
+    "CaptureError",
+    "Format",
+    "WeightCapture",
+    "format_for",
+    "read_capture",
+    "write_capture",
+]

@@ -1,7 +1,9 @@
-"""Comma-separated captures (``.csv``) in two dialects told apart by the header; OpenFace files are handed on.
+"""Comma-separated captures (``.csv``) in two dialects told apart by the header; OpenFace and Live Link Face
+(ARKit weight) files are handed on to their readers.
 
-Spreadsheets and trackers export named ``NAME_x,NAME_y,NAME_z`` columns, MediaPipe tracks ``x0,y0,z0,...``, and
-both must load without the user saying which.
+Spreadsheets and trackers export named ``NAME_x,NAME_y,NAME_z`` columns, MediaPipe tracks ``x0,y0,z0,...``, an
+iPhone ARKit names (``Timecode,BlendshapeCount,EyeBlinkLeft,...``), and all must load without the user saying
+which.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from puppet.capture.capture import Capture, CaptureError
-from puppet.capture.formats import openface
+from puppet.capture.formats import livelinkface, openface
 from puppet.capture.formats.text import (
     DEFAULT_RATE,
     format_float,
@@ -23,6 +25,7 @@ from puppet.capture.formats.text import (
     rate_from_times,
     read_text,
 )
+from puppet.capture.weights import WeightCapture
 
 # Named CSV: an optional ``frame`` and/or ``time``/``time_s`` column, then ``NAME_x,NAME_y,NAME_z`` (or
 # ``NAME:X,NAME:Y,NAME:Z``, any case) triplets. Landmark CSV (a MediaPipe 468-landmark track):
@@ -99,10 +102,11 @@ def _sniff(path: str | Path, cells: list[str]) -> _Layout:
     return _Layout("named", names, time_col, first, len(cells))
 
 
-def read(path: str | Path, dialect: str | None = None) -> Capture:
-    """Read a CSV capture, sniffing the dialect (named, landmark or OpenFace) from its header.
+def read(path: str | Path, dialect: str | None = None) -> Capture | WeightCapture:
+    """Read a CSV capture, sniffing the dialect (named, landmark, OpenFace or Live Link Face) from its header.
 
-    ``dialect`` (``"named"``, ``"landmarks"`` or ``"openface"``) insists on one and fails on any other.
+    ``dialect`` (``"named"``, ``"landmarks"``, ``"openface"`` or ``"livelinkface"``) insists on one and fails on
+    any other. A Live Link Face or ARKit weight CSV reads as a :class:`WeightCapture`.
     """
     text = read_text(path)
     reader = csv.reader(io.StringIO(text, newline=""), skipinitialspace=True)
@@ -121,6 +125,12 @@ def read(path: str | Path, dialect: str | None = None) -> Capture:
         return openface.read(path)
     if dialect == "openface":
         raise CaptureError(path, "not an OpenFace CSV (no frame, timestamp, success and X_0.. columns)", 1)
+    if livelinkface.is_arkit_header(cells):
+        if dialect not in (None, "livelinkface"):
+            raise CaptureError(path, f"this is a Live Link Face (ARKit weight) CSV, not a {dialect} CSV", 1)
+        return livelinkface.read(path)
+    if dialect == "livelinkface":
+        return livelinkface.read(path)  # names what the header lacks
     layout = _sniff(path, cells)
     if dialect is not None and layout.dialect != dialect:
         raise CaptureError(path, f"this is a {layout.dialect} CSV, not a {dialect} CSV", 1)
