@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from puppet.capture.weights import WeightCapture
 from puppet.cli.common import console, default_capture, stages
 from puppet.errors import UsageError
 
@@ -18,13 +19,17 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
     from puppet.capture.formats import read_capture
     from puppet.face.fit import build_model, describe, scores
+    from puppet.resources import resolve
 
-    path = Path(args.file) if args.file else default_capture()
+    path = resolve("capture", args.file) if args.file else default_capture()
     size = path.stat().st_size if path.is_file() else 0
     con = console()
     with stages(args.progress or size > 2_000_000, 4) as step:
         step("reading")
         cap = read_capture(path, args.format)
+        if isinstance(cap, WeightCapture):
+            step("fitting")
+            return _analyze_rig(args, cap, path, con)
         step("cleaning")
         rigid = args.rigid.split(",") if args.rigid else None
         try:
@@ -83,6 +88,61 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             w.writerow(["frame", "time"] + [f"pc{i + 1}" for i in range(model.k)])
             for f in range(len(sc)):
                 w.writerow([f, f"{times[f]:.6f}"] + [f"{v:.6f}" for v in sc[f]])
+        con.print(f"scores written to {args.scores}")
+    return 0
+
+
+def _analyze_rig(args: argparse.Namespace, cap: WeightCapture, path: Path, con) -> int:
+    """``analyze`` of a rig-weight capture (ARKit, Live Link Face): the PCA of the head's geometry through the
+    shipped rig, each component read in rig weights and in words."""
+    from rich.table import Table
+
+    from puppet.face.fit import build_rig_model, describe_rig
+    from puppet.face.rig import load_rig
+
+    rig = load_rig()
+    model, sc = build_rig_model(cap, rig, k=args.k, variance=args.variance)
+    head = "head rotation kept" if cap.head is not None else "no head rotation"
+    con.print(
+        f"[bold]{path.name}[/]: {cap.n_frames} frames, {len(cap.names)} ARKit weights, {cap.rate:g} fps, {head}",
+        soft_wrap=True,
+    )
+    unmapped = model.metadata["rig"].get("unmapped") or []
+    con.print(
+        f"through the rig {model.metadata['rig']['name']}: {len(rig.names)} shapes, {len(rig.neutral)} vertices"
+        + (f"; not on the rig: {', '.join(unmapped)}" if unmapped else ""),
+        markup=False,
+        soft_wrap=True,
+    )
+    table = Table(title=f"{model.k} components explain {model.explained_variance_ratio.sum() * 100:.2f}%")
+    for col in ("PC", "variance %", "cumulative %", "sigma (mm, largest vertex)"):
+        table.add_column(col, justify="right")
+    cum = np.cumsum(model.explained_variance_ratio)
+    scale = 10.0 if model.metadata.get("units") == "cm" else 1.0
+    for i in range(model.k):
+        largest = float(np.abs(model.components[i].reshape(-1, 3)).max() * model.stddev[i]) * scale
+        table.add_row(
+            str(i + 1), f"{model.explained_variance_ratio[i] * 100:.2f}", f"{cum[i] * 100:.2f}", f"{largest:.2f}"
+        )
+    con.print(table)
+    for r in describe_rig(model, min(args.show, model.k)):
+        tops = ", ".join(f"{n} {v:+.2f}" for n, v in r.top_shapes)
+        con.print(f"[bold]PC{r.index}[/] ({r.variance_ratio * 100:.1f}%): {r.reading}", soft_wrap=True)
+        con.print(f"    rig weights per sigma: {tops}", markup=False, soft_wrap=True)
+    if args.output:
+        model.save(args.output)
+        con.print(f"model written to {args.output}")
+    if args.plot:
+        from puppet.face.plot import plot_rig_model
+
+        plot_rig_model(model, args.plot, n_components=min(4, model.k))
+        con.print(f"plot written to {args.plot}")
+    if args.scores:
+        with open(args.scores, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["frame", "time"] + [f"pc{i + 1}" for i in range(model.k)])
+            for f in range(len(sc)):
+                w.writerow([f, f"{cap.times[f]:.6f}"] + [f"{v:.6f}" for v in sc[f]])
         con.print(f"scores written to {args.scores}")
     return 0
 

@@ -315,19 +315,21 @@ def _base(shape: str) -> str:
 
 def describe_rig(model: FaceModel, n: int | None = None, top: int = 5) -> list[RigReading]:
     """Read each of the first ``n`` components of a rig model in rig terms ("jawOpen 0.62, mouthLowerDown_L
-    0.21, ...": weight change per sigma) and in words, from the shapes carrying most of its weight."""
+    0.21, ...": weight change per sigma, the shapes that move the face most first) and in words."""
     if not model.has_rig:
         raise ModelError("this model has no rig weights to read")
     names = model.rig_names or [f"shape{i + 1}" for i in range(model.rig_mean.size)]
+    sizes = np.asarray((model.metadata.get("rig") or {}).get("shape_sizes") or np.ones(len(names)), dtype=float)
     out = []
     for i in range(model.k if n is None else min(n, model.k)):
         row = model.rig_components[i]
-        order = np.argsort(-np.abs(row))
+        effect = np.abs(row) * sizes  # how far each shape's share moves the face
+        order = np.argsort(-effect)
         tops = [(names[j], float(row[j])) for j in order[:top]]
         words: list[str] = []
-        biggest = abs(row[order[0]]) or 1.0
+        biggest = effect[order[0]] or 1.0
         for j in order[:4]:
-            if abs(row[j]) < 0.35 * biggest:
+            if effect[j] < 0.35 * biggest:
                 break
             base = _base(names[j])
             phrase = SHAPE_WORDS.get(base, base)
@@ -337,3 +339,40 @@ def describe_rig(model: FaceModel, n: int | None = None, top: int = 5) -> list[R
                 words.append(phrase)
         out.append(RigReading(i + 1, float(model.explained_variance_ratio[i]), tops, ", ".join(words)))
     return out
+
+
+def build_rig_model(capture, rig, k: int | None = None, variance: float = 0.99) -> tuple[FaceModel, np.ndarray]:
+    """Fit the PCA face of a rig-weight capture (:class:`~puppet.capture.weights.WeightCapture`, e.g. a Live
+    Link Face take) on ``rig``'s head geometry; returns the model and each frame's coefficients in sigma.
+
+    The model is a mesh face over every vertex of the rig (it renders as the head), holds its components as rig
+    weights, and its metadata names the rig, its shapes and parts, and the capture it came from.
+    """
+    from puppet.capture.arkit import rig_weights
+
+    W, unmapped = rig_weights(capture, list(rig.names))
+    filled = np.where(np.isfinite(W), W, np.nanmean(np.where(np.isfinite(W), W, np.nan), axis=0))
+    filled = np.nan_to_num(filled)
+    src = capture.source
+    meta: dict = {
+        "format_version": FORMAT_VERSION,
+        "kind": "mesh",
+        "mesh": {"n_vertices": int(len(rig.neutral))},
+        "rig": {
+            "name": getattr(rig, "name", "ict_head"),
+            "shapes": list(rig.names),
+            "parts": {p: list(map(int, v)) for p, v in dict(rig.parts).items()},
+            "units": getattr(rig, "units", "cm"),
+            "unmapped": list(unmapped),
+            # how far each shape moves the face at full weight (its largest vertex displacement): readings rank
+            # a component's shapes by what they do to the face, not by their weights alone
+            "shape_sizes": [float(v) for v in np.linalg.norm(np.asarray(rig.deltas), axis=2).max(axis=1)],
+        },
+        "rate": capture.rate,
+        "units": getattr(rig, "units", "cm"),
+        "source": Path(src).name if src else None,
+        "source_sha256": file_hash(src) if src and Path(src).is_file() else None,
+        "n_source_frames": capture.n_frames,
+    }
+    model = fit_rig_space(filled, rig.deltas, rig.neutral, k=k, variance=variance, metadata=meta)
+    return model, rig_scores(model, filled, rig.deltas)

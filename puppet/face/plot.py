@@ -71,3 +71,43 @@ def plot_model(model: FaceModel, path: str | Path, n_components: int = 4) -> Pat
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_rig_model(model: FaceModel, path: str | Path, n_components: int = 4, top: int = 8) -> Path:
+    """Write a PNG for a model fitted on a rig: the variance explained per component, then for each leading
+    component the rig weights it moves per sigma (largest first) with its reading in words."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from puppet.face.fit import describe_rig
+
+    path = Path(path)
+    n = min(n_components, model.k)
+    readings = describe_rig(model, n, top=top)
+    fig = plt.figure(figsize=(4.0 * max(n, 2), 7.0), constrained_layout=True)
+    grid = fig.add_gridspec(2, max(n, 2), height_ratios=[1.0, 1.6])
+    ax = fig.add_subplot(grid[0, :])
+    shown = min(model.k, 20)
+    ratio = model.explained_variance_ratio[:shown] * 100
+    ax.bar(np.arange(1, shown + 1), ratio, color="#4c72b0", label="per component")
+    ax.plot(np.arange(1, shown + 1), np.cumsum(ratio), "o-", color="#dd8452", label="cumulative")
+    ax.set_xlabel("component")
+    ax.set_ylabel("variance explained (%)")
+    ax.set_xticks(np.arange(1, shown + 1))
+    ax.set_ylim(0, 105)
+    ax.legend(loc="center right")
+    ax.set_title(f"{model.metadata.get('source') or 'rig model'}: {model.k} components of the head's geometry")
+    for i, r in enumerate(readings):
+        a = fig.add_subplot(grid[1, i])
+        labels = [name for name, _ in r.top_shapes][::-1]
+        values = [v for _, v in r.top_shapes][::-1]
+        a.barh(labels, values, color=["#c44e52" if v > 0 else "#4c72b0" for v in values])
+        a.axvline(0, color="0.3", lw=0.8)
+        a.set_title(f"PC{r.index} ({r.variance_ratio * 100:.1f}%)\n{r.reading}", fontsize=9)
+        a.set_xlabel("rig weight per +1 sigma", fontsize=8)
+        a.tick_params(axis="y", labelsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
