@@ -67,7 +67,7 @@ def main() -> None:
     Console().print(table)
     Console().print(
         f"same subspace: smallest principal cosine {cos.min():.9f}; PC1 explains "
-        f"{ours.explained_variance_ratio[0] * 100:.1f}% (scikit-learn {pca.explained_variance_ratio_[0] * 100:.1f}%)"
+        f"{ours.explained_variance_ratio[0]:.1%} (scikit-learn {pca.explained_variance_ratio_[0]:.1%})"
     )
 
 
