@@ -48,8 +48,9 @@ def main() -> None:
     ours = fit_rig_space(W, deltas, neutral, k=args.k)
     t_ours = time.perf_counter() - t0
     t0 = time.perf_counter()
-    moved = np.einsum("nr,rvj->nvj", W.astype(np.float32), deltas[:, moving])
-    X = (neutral[moving][None] + moved).reshape(n, -1)
+    B = deltas[:, moving].reshape(len(deltas), -1)
+    X = W.astype(np.float32) @ B
+    X += neutral[moving].reshape(1, -1)
     t_build = time.perf_counter() - t0
     t0 = time.perf_counter()
     pca = PCA(n_components=args.k, svd_solver="randomized", random_state=0).fit(X)
