@@ -28,7 +28,7 @@ except ImportError:  # a checkout that was not installed with ``pip install -e .
 
 from puppet.capture.formats import read_capture  # noqa: E402
 from puppet.face.fit import build_model  # noqa: E402
-from puppet.resources import default_capture_path  # noqa: E402
+from puppet.resources import synthetic_capture_path  # noqa: E402
 from puppet.takes.take import Take  # noqa: E402
 
 
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     size = tuple(int(v) for v in args.size.lower().split("x"))
 
     console = Console(highlight=False, width=120)
-    model, _ = build_model(read_capture(default_capture_path()))
+    model, _ = build_model(read_capture(synthetic_capture_path()))
     take = make_take(model.k, args.minutes, args.rate)
     take.metadata["model_sha256"] = model.hash()
     table = Table(

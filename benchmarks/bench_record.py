@@ -31,6 +31,7 @@ from puppet.live.engine import Engine
 from puppet.live.mapping import load_mapping
 from puppet.live.rig import LiveRig
 from puppet.live.stage import open_stage
+from puppet.resources import synthetic_capture_path
 from puppet.takes.journal import JournalWriter, read_journal
 from puppet.takes.library import take_metadata
 from puppet.takes.recorder import record
@@ -169,7 +170,7 @@ def main() -> None:
     ap.add_argument("--dir", help="folder for the take files (default: a temporary folder)")
     args = ap.parse_args()
     con = Console(highlight=False)
-    model = open_stage().model
+    model = open_stage(synthetic_capture_path()).model
     mapping = load_mapping(MAPPING, k=model.k)
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         folder = Path(tmp)

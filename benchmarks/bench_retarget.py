@@ -26,7 +26,7 @@ except ImportError:  # a checkout that was not installed with ``pip install -e .
 
 from puppet.capture.formats import read_capture  # noqa: E402
 from puppet.face.fit import build_model  # noqa: E402
-from puppet.resources import default_capture_path  # noqa: E402
+from puppet.resources import synthetic_capture_path  # noqa: E402
 
 sys.path.insert(0, str(ROOT))
 from tests.shared_data import ICT, ict_landmarks  # noqa: E402
@@ -44,7 +44,7 @@ def main() -> int:
     if not args.mesh.is_file():
         con.print(f"{args.mesh}: no such mesh")
         return 2
-    model = build_model(read_capture(default_capture_path()), k=args.k)[0]
+    model = build_model(read_capture(synthetic_capture_path()), k=args.k)[0]
     verts, faces = meshbind.load_mesh(args.mesh)
     t0 = time.perf_counter()
     lm = ict_landmarks(verts, faces)

@@ -11,7 +11,10 @@ from __future__ import annotations
 from importlib.resources import files
 from pathlib import Path
 
-DEFAULT_CAPTURE = "default_capture.trc"
+DEFAULT_CAPTURE = "livelinkface_sentien.csv"
+"""The embedded default: a real performance (Live Link Face, ARKit weights), played on the shipped head."""
+SYNTHETIC_CAPTURE = "synthetic_capture.trc"
+"""The synthetic 39-marker speech capture (``facepuppet synth``), for the paper's marker face and the tests."""
 FOX_FACE = "fox.npz"
 
 KINDS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -45,8 +48,13 @@ def data_path(name: str) -> Path:
 
 
 def default_capture_path() -> Path:
-    """The embedded default capture."""
+    """The embedded default capture: a real performance on the shipped head."""
     return data_path(DEFAULT_CAPTURE)
+
+
+def synthetic_capture_path() -> Path:
+    """The synthetic 39-marker capture of the paper's layout (the marker face's model and the fox come from it)."""
+    return data_path(SYNTHETIC_CAPTURE)
 
 
 def profiles_dir(kind: str) -> Path:

@@ -159,7 +159,7 @@ def test_installed_copy_and_shipped_files(venv: Path, tmp_path: Path):
     mappings, data = Path(found["mappings"]), Path(found["data"])
     for folder, names in (
         (mappings, ("sim_default.toml", "sim_demo.toml", "keyboard_default.toml")),
-        (data, ("default_capture.trc", "fox.npz")),
+        (data, ("synthetic_capture.trc", "livelinkface_sentien.csv", "ict_head.npz", "fox.npz")),
     ):
         missing = [n for n in names if not (folder / n).is_file()]
         assert not missing, f"missing from {folder}: {missing}; it holds {sorted(os.listdir(folder))}"

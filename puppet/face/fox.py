@@ -13,7 +13,7 @@
 * the lateral-jaw component: the same sideways slide of the lower jaw;
 * the others (lips, brows, eyes, cheeks): carried over, their lateral motion scaled to the fox's proportions.
 
-``python -m puppet.face.fox [-o data/fox.npz] [--plot PNG]`` builds it from the default capture's model.
+``python -m puppet.face.fox [-o data/fox.npz] [--plot PNG]`` builds it from the synthetic capture's model.
 """
 
 from __future__ import annotations
@@ -240,16 +240,16 @@ def plot_fox(fox: FaceModel, path: str | Path, source: FaceModel | None = None) 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Build the fox from the default capture's model and write it (and optionally a picture of it)."""
+    """Build the fox from the synthetic capture's model and write it (and optionally a picture of it)."""
     from puppet.capture.formats import read_capture
     from puppet.face.fit import build_model
-    from puppet.resources import default_capture_path
+    from puppet.resources import synthetic_capture_path
 
     parser = argparse.ArgumentParser(prog="python -m puppet.face.fox", description=__doc__.splitlines()[0])
     parser.add_argument("-o", "--output", type=Path, default=data_path(FOX_FILE), help="face file to write")
     parser.add_argument("--plot", type=Path, help="also write a PNG of the fox here")
     args = parser.parse_args(argv)
-    model, _ = build_model(read_capture(default_capture_path()))
+    model, _ = build_model(read_capture(synthetic_capture_path()))
     fox = make_fox(model)
     fox.save(args.output)
     print(f"wrote {args.output}: fox face, {len(fox.names)} markers, {fox.k} components")

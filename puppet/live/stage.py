@@ -25,6 +25,44 @@ class Stage:
     scores: np.ndarray  # (N, k) float32, in sigma
     rate: float
     source: str
+    head: np.ndarray | None = None  # (N, 3) yaw, pitch, roll of the capture's head, where it has one
+
+
+def _fit(cap):
+    """The model of a capture and its coefficients: the paper's marker PCA, or for a rig-weight capture (ARKit)
+    the PCA of the shipped head's geometry."""
+    from puppet.capture.weights import WeightCapture
+
+    if isinstance(cap, WeightCapture):
+        from puppet.face.fit import build_rig_model
+        from puppet.face.rig import load_rig
+
+        return build_rig_model(cap, load_rig())
+    from puppet.face.fit import build_model, scores
+
+    fm, result = build_model(cap)
+    return fm, scores(fm, result.capture)
+
+
+def _scores(fm: FaceModel, cap) -> np.ndarray:
+    """A capture's coefficients under a given model (a rig capture needs a rig model, a marker capture one of
+    the same markers)."""
+    from puppet.capture.weights import WeightCapture
+
+    if isinstance(cap, WeightCapture):
+        if not fm.has_rig:
+            raise ModelError(f"{cap.source}: a rig-weight capture plays on a rig model; this model has markers")
+        from puppet.capture.arkit import rig_weights
+        from puppet.face.fit import rig_scores
+        from puppet.face.rig import load_rig
+
+        rig = load_rig()
+        W, _ = rig_weights(cap, fm.rig_names or list(rig.names))
+        return rig_scores(fm, np.nan_to_num(W), rig.deltas)
+    from puppet.capture.clean import clean
+    from puppet.face.fit import scores
+
+    return scores(fm, clean(cap).capture)
 
 
 def open_stage(
@@ -33,32 +71,30 @@ def open_stage(
     face: str | Path | None = None,
     capture_format: str | None = None,
 ) -> Stage:
-    """Open a capture (default: the embedded one) and its model (fitted here unless ``model`` names a file);
-    the new face is ``face`` if given, else the shipped fox when it fits the model, else a copy of the model."""
-    from puppet.capture.clean import clean
+    """Open a capture (default: the embedded real performance) and its model (fitted here unless ``model``
+    names a file); the new face is ``face`` if given, else the shipped fox when it fits the model, else a copy
+    of the model."""
     from puppet.capture.formats import read_capture
-    from puppet.face.fit import build_model, scores
     from puppet.resources import default_capture_path, resolve
 
     cap_path = resolve("capture", capture) if capture else (None if model else default_capture_path())
     model = resolve("model", model) if model else None
     face = resolve("face", face) if face else None
     rate = 15.0
+    head = None
     if model:
         fm = FaceModel.load(model)
         rate = float(fm.metadata.get("rate") or rate)
         if cap_path is not None:
             cap = read_capture(cap_path, capture_format)
-            cleaned = clean(cap).capture
-            sc = scores(fm, cleaned)
-            rate = cap.rate
+            sc = _scores(fm, cap)
+            rate, head = cap.rate, getattr(cap, "head", None)
         else:
             sc = np.zeros((1, fm.k))
     else:
         cap = read_capture(cap_path, capture_format)
-        fm, result = build_model(cap)
-        sc = scores(fm, result.capture)
-        rate = cap.rate
+        fm, sc = _fit(cap)
+        rate, head = cap.rate, getattr(cap, "head", None)
     if face:
         new = FaceModel.load(face, what="face")
         if is_mesh_face(new) and not faces_match(new, fm):
@@ -74,4 +110,4 @@ def open_stage(
     else:
         new = default_new_face(fm)
     source = str(cap_path.name if cap_path else Path(model).name)
-    return Stage(fm, new, np.asarray(sc, dtype=np.float32), rate, source)
+    return Stage(fm, new, np.asarray(sc, dtype=np.float32), rate, source, head)

@@ -11,7 +11,7 @@ import pytest
 from puppet.capture.formats import read_capture
 from puppet.capture.synth import synthesize
 from puppet.face.model import FaceModel
-from puppet.resources import default_capture_path
+from puppet.resources import synthetic_capture_path
 
 
 def run(*args, check=True):
@@ -30,13 +30,14 @@ def run(*args, check=True):
 def analyzed(tmp_path_factory):
     out = tmp_path_factory.mktemp("analyze")
     proc = run(
-        "analyze", "-o", str(out / "face.npz"), "--plot", str(out / "pcs.png"), "--scores", str(out / "s.csv")
-    )
+        "analyze", str(synthetic_capture_path()), "-o", str(out / "face.npz"), "--plot", str(out / "pcs.png"),
+        "--scores", str(out / "s.csv"),
+    )  # fmt: skip
     return proc.stdout, out
 
 
 def test_default_capture_is_the_seeded_synthetic_rig():
-    cap = read_capture(default_capture_path())
+    cap = read_capture(synthetic_capture_path())
     synth, _ = synthesize(n_frames=2000, seed=0)
     assert cap.n_frames == 2000 and cap.n_markers == 39 and cap.rate == 15.0
     assert cap.names == synth.names
@@ -84,7 +85,7 @@ def test_saved_model_has_the_documented_contents(analyzed):
         meta = json.loads(str(raw["metadata"]))
     for key in ("names", "links", "rate", "units", "source", "source_sha256", "format_version"):
         assert key in meta
-    assert meta["source"] == "default_capture.trc" and len(meta["source_sha256"]) == 64
+    assert meta["source"] == "synthetic_capture.trc" and len(meta["source_sha256"]) == 64
     assert meta["rate"] == 15.0 and meta["units"] == "mm"
     model = FaceModel.load(out / "face.npz")
     np.testing.assert_allclose(model.components @ model.components.T, np.eye(k), atol=1e-10)
@@ -98,9 +99,9 @@ def test_plot_is_a_png(analyzed):
 
 
 def test_convert_round_trip(tmp_path):
-    run("convert", str(default_capture_path()), str(tmp_path / "c.c3d"))
+    run("convert", str(synthetic_capture_path()), str(tmp_path / "c.c3d"))
     run("convert", str(tmp_path / "c.c3d"), str(tmp_path / "c.csv"))
-    a = read_capture(default_capture_path())
+    a = read_capture(synthetic_capture_path())
     b = read_capture(tmp_path / "c.csv")
     assert b.names == a.names and b.rate == a.rate
     np.testing.assert_allclose(b.frames, a.frames, atol=1e-3)

@@ -64,12 +64,13 @@ def test_bad_device_and_mapping_are_one_line_errors(tmp_path):
 def window(xvfb):
     from puppet.live.rig import LiveRig
     from puppet.live.stage import open_stage
+    from puppet.resources import synthetic_capture_path
     from puppet.studio.window import StudioWindow
 
     made = []
 
     def make(specs, mapping):
-        ses = open_stage()
+        ses = open_stage(synthetic_capture_path())
         rig = LiveRig(ses.model, specs, mapping, wait=True)
         w = StudioWindow(ses.model, ses.new_face, ses.scores, ses.rate, vsync=False, rig=rig)
         made.append(w)

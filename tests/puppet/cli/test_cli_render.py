@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from puppet.resources import synthetic_capture_path
+
 imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+SYN = str(synthetic_capture_path())  # the paper's 39-marker face: the render mechanics, quickly
 
 
 def run(*args, env=None, check=True):
@@ -41,13 +44,19 @@ def test_render_png_of_coefficients(egl, tmp_path):
 
 def test_render_mp4_has_the_right_frames_and_duration(egl, tmp_path):
     out = tmp_path / "take.mp4"
-    run("render", "-o", str(out), "--seconds", "1", "--fps", "24", "--size", "320x240")
+    run("render", "-o", str(out), "--capture", SYN, "--seconds", "1", "--fps", "24", "--size", "320x240")
     frames, secs = imageio_ffmpeg.count_frames_and_secs(str(out))
     assert frames == 24
     assert secs == pytest.approx(1.0, abs=0.05)
+    # the 15 fps capture in a 24 fps video: in-between frames, so no frame repeats the one before
+    reader = imageio_ffmpeg.read_frames(str(out))
+    next(reader)
+    video = [np.frombuffer(f, dtype=np.uint8) for f in reader]
+    assert all(np.any(a != b) for a, b in zip(video, video[1:], strict=False))
 
 
 def test_perform_headless_renders_the_default_capture(egl, tmp_path):
+    """The quick start without a display: the real performance on the realistic head, as a video."""
     out = tmp_path / "perf.mp4"
     run("perform", "--headless", "--seconds", "0.5", "--fps", "30", "-o", str(out), "--size", "320x240")
     frames, _ = imageio_ffmpeg.count_frames_and_secs(str(out))
@@ -55,14 +64,15 @@ def test_perform_headless_renders_the_default_capture(egl, tmp_path):
     reader = imageio_ffmpeg.read_frames(str(out))
     meta = next(reader)
     assert meta["size"] == (320, 240)
-    first = np.frombuffer(next(reader), dtype=np.uint8).reshape(240, 320, 3)
-    rest = [np.frombuffer(f, dtype=np.uint8).reshape(240, 320, 3) for f in reader]
-    assert max(np.abs(f.astype(int) - first.astype(int)).mean() for f in rest) > 0.2  # the face moves
+    frames = [np.frombuffer(f, dtype=np.uint8).reshape(240, 320, 3).astype(int) for f in reader]
+    assert max(np.abs(f - frames[0]).mean() for f in frames[1:]) > 0.2  # the face moves
+    # the real performance on the head moves in every frame of the video: no frame repeats the one before
+    assert all(np.abs(b - a).max() > 0 for a, b in zip(frames, frames[1:], strict=False))
 
 
 def test_render_window_picture(egl, tmp_path):
     out = tmp_path / "studio.png"
-    run("render", "--window", "-o", str(out), "--coeffs", "2", "--size", "960x540")
+    run("render", "--window", "-o", str(out), "--capture", SYN, "--coeffs", "2", "--size", "960x540")
     img = np.asarray(Image.open(out))
     assert img.shape == (540, 960, 3)
     panel = img[:, :150].astype(int)
@@ -78,5 +88,5 @@ def test_perform_without_a_display_says_what_to_do():
 
 
 def test_bad_coefficients_are_one_line(tmp_path):
-    proc = run("render", "-o", str(tmp_path / "x.png"), "--coeffs", "1,a", check=False)
+    proc = run("render", "-o", str(tmp_path / "x.png"), "--capture", SYN, "--coeffs", "1,a", check=False)
     assert proc.returncode == 2 and "--coeffs" in proc.stderr and "Traceback" not in proc.stderr

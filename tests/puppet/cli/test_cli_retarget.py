@@ -12,7 +12,7 @@ import pytest
 from puppet.capture.capture import Capture
 from puppet.capture.formats import read_capture, write_capture
 from puppet.face.model import FaceModel
-from puppet.resources import default_capture_path
+from puppet.resources import synthetic_capture_path
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -29,7 +29,7 @@ def model_file(tmp_path_factory):
     from puppet.face.fit import build_model
 
     path = tmp_path_factory.mktemp("model") / "model.npz"
-    build_model(read_capture(default_capture_path()))[0].save(path)
+    build_model(read_capture(synthetic_capture_path()))[0].save(path)
     return path
 
 
@@ -75,7 +75,7 @@ def test_retarget_onto_a_mesh_by_correspondence(tmp_path, model_file):
 
 def test_retarget_onto_a_capture_neutral(tmp_path, model_file):
     model = FaceModel.load(model_file)
-    cap = read_capture(default_capture_path())
+    cap = read_capture(synthetic_capture_path())
     scaled = Capture(cap.frames[:3][:, ::-1] * 1.2, cap.names[::-1], cap.rate)  # reordered: matched by name
     write_capture(scaled, tmp_path / "big.trc")
     out = tmp_path / "big.npz"

@@ -26,9 +26,9 @@ def model():
     """The PCA face fitted from the embedded default capture."""
     from puppet.capture.formats import read_capture
     from puppet.face.fit import build_model
-    from puppet.resources import default_capture_path
+    from puppet.resources import synthetic_capture_path
 
-    fitted, _ = build_model(read_capture(default_capture_path()))
+    fitted, _ = build_model(read_capture(synthetic_capture_path()))
     return fitted
 
 

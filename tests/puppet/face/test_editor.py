@@ -56,9 +56,9 @@ def test_symmetry_detected(model):
 def test_symmetry_detected_on_the_fitted_default_model():
     from puppet.capture.formats import read_capture
     from puppet.face.fit import build_model
-    from puppet.resources import default_capture_path
+    from puppet.resources import synthetic_capture_path
 
-    fitted, _ = build_model(read_capture(default_capture_path()))
+    fitted, _ = build_model(read_capture(synthetic_capture_path()))
     ed = FaceEditor(fitted)
     assert ed.symmetry[0] == 1  # jaw open
     assert ed.symmetry[1] == -1  # lateral jaw

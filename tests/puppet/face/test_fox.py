@@ -14,9 +14,9 @@ L = DEFAULT_LAYOUT
 def source() -> FaceModel:
     from puppet.capture.formats import read_capture
     from puppet.face.fit import build_model
-    from puppet.resources import default_capture_path
+    from puppet.resources import synthetic_capture_path
 
-    model, _ = build_model(read_capture(default_capture_path()))
+    model, _ = build_model(read_capture(synthetic_capture_path()))
     return model
 
 
@@ -41,7 +41,7 @@ def test_fox_loads_from_data(fox):
     assert fox.dim == 39 * 3
     assert fox.metadata["kind"] == "new_face" and fox.metadata["edited"] is True
     derived = fox.metadata["derived_from"]
-    assert derived["source"] == "default_capture.trc"
+    assert derived["source"] == "synthetic_capture.trc"
     assert len(derived["model_sha256"]) == 64
     assert derived["names"] == list(L.names)
 

@@ -11,13 +11,13 @@ from puppet.capture.layout import DEFAULT_LAYOUT
 from puppet.face.fit import build_model
 from puppet.face.meshbind import bind_markers, load_mesh, mesh_model, similarity_from_pairs
 from puppet.face.model import FaceModel
-from puppet.resources import default_capture_path
+from puppet.resources import synthetic_capture_path
 from tests.shared_data import ICT, MEDIAPIPE, MEDIAPIPE_LANDMARKS, ict_landmarks
 
 
 @pytest.fixture(scope="module")
 def model() -> FaceModel:
-    return build_model(read_capture(default_capture_path()))[0]
+    return build_model(read_capture(synthetic_capture_path()))[0]
 
 
 def _sphere(n: int = 2000) -> tuple[np.ndarray, np.ndarray]:

@@ -10,12 +10,12 @@ from puppet.capture.layout import DEFAULT_LAYOUT
 from puppet.face.fit import build_model
 from puppet.face.model import FaceModel
 from puppet.face.retarget import local_transforms, retarget
-from puppet.resources import default_capture_path
+from puppet.resources import synthetic_capture_path
 
 
 @pytest.fixture(scope="module")
 def model() -> FaceModel:
-    return build_model(read_capture(default_capture_path()))[0]
+    return build_model(read_capture(synthetic_capture_path()))[0]
 
 
 def _neutral(model: FaceModel) -> np.ndarray:

@@ -20,9 +20,9 @@ def default_model():
     """The PCA face of the embedded default capture (cached: fitting it takes a few seconds)."""
     from puppet.capture.formats import read_capture
     from puppet.face.fit import build_model
-    from puppet.resources import default_capture_path
+    from puppet.resources import synthetic_capture_path
 
-    model, _ = build_model(read_capture(default_capture_path()))
+    model, _ = build_model(read_capture(synthetic_capture_path()))
     return model
 
 

@@ -25,8 +25,9 @@ def _change(model: FaceModel, face: FaceModel, moving: int, still: int) -> tuple
     default capture's own performance, played through the model onto the mesh."""
     from puppet.live.stage import open_stage
     from puppet.render.offscreen import OffscreenStudio
+    from puppet.resources import synthetic_capture_path
 
-    take = open_stage().scores
+    take = open_stage(synthetic_capture_path()).scores
     assert take.shape[1] == face.k
     closed, opened = take[int(np.argmin(take[:, 0]))], take[int(np.argmax(take[:, 0]))]
     with OffscreenStudio((320, 320), left=face, samples=0) as studio:

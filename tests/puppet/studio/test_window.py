@@ -12,9 +12,10 @@ from puppet.capture.layout import DEFAULT_LAYOUT
 def win(xvfb, tmp_path_factory):
     pygame = pytest.importorskip("pygame")
     from puppet.live.stage import open_stage
+    from puppet.resources import synthetic_capture_path
     from puppet.studio.window import StudioWindow
 
-    ses = open_stage()
+    ses = open_stage(synthetic_capture_path())
     ticks = iter(np.arange(0, 10_000, 1 / 60))
     w = StudioWindow(
         ses.model,

@@ -13,8 +13,9 @@ def mesh_face():
     from puppet.face.meshbind import bind_markers, mesh_model
     from puppet.live.stage import open_stage
     from puppet.render.mesh import FaceMesh
+    from puppet.resources import synthetic_capture_path
 
-    ses = open_stage()
+    ses = open_stage(synthetic_capture_path())
     surf = FaceMesh.from_model(ses.model, levels=2)
     verts = surf.S @ surf.mean  # its first 39 vertices are the markers themselves
     corr = {n: i for i, n in enumerate(ses.model.names)}
@@ -40,16 +41,17 @@ def win(xvfb, mesh_face, tmp_path_factory):
 
 def test_load_session_takes_a_mesh_face(mesh_face, tmp_path):
     from puppet.live.stage import open_stage
+    from puppet.resources import synthetic_capture_path
 
     ses, face = mesh_face
     face.save(tmp_path / "mesh.npz")
-    again = open_stage(face=tmp_path / "mesh.npz")
+    again = open_stage(synthetic_capture_path(), face=tmp_path / "mesh.npz")
     assert again.new_face.metadata["kind"] == "mesh" and again.new_face.dim == face.dim
     other = face.metadata["derived_from"] | {"model_sha256": "0" * 64}
     face.metadata["derived_from"] = other
     face.save(tmp_path / "other.npz")
     with pytest.raises(ValueError, match="another model"):
-        open_stage(face=tmp_path / "other.npz")
+        open_stage(synthetic_capture_path(), face=tmp_path / "other.npz")
 
 
 def test_both_faces_drawn_and_the_mesh_moves_with_pc1(win):

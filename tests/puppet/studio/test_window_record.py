@@ -12,9 +12,10 @@ ROOT = Path(__file__).resolve().parents[3]
 def win(xvfb):
     from puppet.live.rig import LiveRig
     from puppet.live.stage import open_stage
+    from puppet.resources import synthetic_capture_path
     from puppet.studio.window import StudioWindow
 
-    ses = open_stage()
+    ses = open_stage(synthetic_capture_path())
     rig = LiveRig(
         ses.model,
         [f"sim://{ROOT / 'mappings' / 'sim_demo.toml'}"],
@@ -102,11 +103,12 @@ def test_clicking_the_timeline_scrubs(win):
 
 def test_recordings_go_to_the_take_library_as_they_are_made(xvfb, tmp_path):
     from puppet.live.stage import open_stage
+    from puppet.resources import synthetic_capture_path
     from puppet.studio.window import StudioWindow
     from puppet.takes.journal import load_take, read_journal
     from puppet.takes.library import TakeLibrary
 
-    ses = open_stage()
+    ses = open_stage(synthetic_capture_path())
     w = StudioWindow(ses.model, ses.new_face, ses.scores, ses.rate, vsync=False, library=tmp_path / "takes")
     try:
         pg = w.pygame

@@ -30,7 +30,7 @@ def model_file(tmp_path_factory) -> Path:
     from puppet.live.stage import open_stage
 
     path = tmp_path_factory.mktemp("model") / "model.npz"
-    open_stage().model.save(path)
+    open_stage().model.save(path)  # the default: the real performance's model on the shipped head
     return path
 
 
