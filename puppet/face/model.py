@@ -161,7 +161,8 @@ class FaceModel:
 
     A model fitted on a rig's geometry also holds the same components as rig weights: ``rig_mean`` (R,) and
     ``rig_components`` (k, R), so that ``rig_mean + c @ rig_components`` are the rig weights of the face ``c``
-    (``metadata["rig"]`` names the rig and its R shapes)."""
+    (``metadata["rig"]`` names the rig and its R shapes). A face may carry its own colours, ``albedo`` (V, 3)
+    uint8 per vertex (the fox's fur, its black nose), which the renderer uses in place of its part materials."""
 
     mean: np.ndarray
     components: np.ndarray
@@ -172,6 +173,7 @@ class FaceModel:
     max_norm: float | None = None
     rig_mean: np.ndarray | None = None
     rig_components: np.ndarray | None = None
+    albedo: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.mean = np.asarray(self.mean, dtype=np.float64).ravel()
@@ -198,6 +200,10 @@ class FaceModel:
                 raise ModelError(
                     f"rig_components must be (k, R) = ({k}, {self.rig_mean.size}), got {self.rig_components.shape}"
                 )
+        if self.albedo is not None:
+            self.albedo = np.asarray(self.albedo, dtype=np.uint8)
+            if self.albedo.shape != (d // 3, 3):
+                raise ModelError(f"albedo must be (V, 3) = ({d // 3}, 3) colours, got {self.albedo.shape}")
         self._bases: dict[np.dtype, np.ndarray] = {}
         self._proj: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -449,12 +455,14 @@ class FaceModel:
                 float(data["max_norm"]) if "max_norm" in data else None,
                 data.get("rig_mean"),
                 data.get("rig_components"),
+                data.get("albedo"),
             )
 
     def _rig_arrays(self) -> dict[str, np.ndarray]:
-        if self.rig_mean is None:
-            return {}
-        return {"rig_mean": self.rig_mean, "rig_components": self.rig_components}
+        out = {} if self.albedo is None else {"albedo": self.albedo}
+        if self.rig_mean is not None:
+            out.update(rig_mean=self.rig_mean, rig_components=self.rig_components)
+        return out
 
     def hash(self) -> str:
         """SHA-256 of the model's arrays, so a take can say which face it was made with."""
