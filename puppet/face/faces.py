@@ -37,5 +37,6 @@ def default_new_face(model: FaceModel) -> FaceModel:
         if faces_match(candidate, model):
             return candidate
     return FaceModel(
-        model.mean, model.components, model.stddev, model.explained_variance_ratio, dict(model.metadata)
-    )
+        model.mean, model.components, model.stddev, model.explained_variance_ratio, dict(model.metadata),
+        model.limits, model.max_norm, model.rig_mean, model.rig_components, model.albedo,
+    )  # fmt: skip
