@@ -30,6 +30,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         if isinstance(cap, WeightCapture):
             step("fitting")
             return _analyze_rig(args, cap, path, con)
+        if args.rig:
+            step("solving")
+            return _analyze_rig(args, _solve_onto_rig(cap, path, con), path, con)
         step("cleaning")
         rigid = args.rigid.split(",") if args.rigid else None
         try:
@@ -92,6 +95,26 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _solve_onto_rig(cap, path: Path, con) -> WeightCapture:
+    """Solve a marker or landmark capture onto the shipped rig (each frame aligned rigidly, then the rig weights
+    in [0, 1] by bounded least squares) and say how well the rig explains each marker."""
+    from puppet.face.rig_solve import solve_capture
+
+    result = solve_capture(cap)
+    res = result.residual_mm
+    per_marker = np.nanmean(res, axis=0)
+    worst = np.argsort(-per_marker)[:5]
+    con.print(
+        f"solved onto the rig: {cap.n_frames} frames, {len(result.markers)} markers, mean residual "
+        f"{result.mean_residual_mm:.2f} mm (worst: "
+        + ", ".join(f"{result.markers[i]} {per_marker[i]:.2f}" for i in worst)
+        + " mm)",
+        markup=False,
+        soft_wrap=True,
+    )
+    return result.to_weight_capture()
+
+
 def _analyze_rig(args: argparse.Namespace, cap: WeightCapture, path: Path, con) -> int:
     """``analyze`` of a rig-weight capture (ARKit, Live Link Face): the PCA of the head's geometry through the
     shipped rig, each component read in rig weights and in words."""
@@ -103,8 +126,9 @@ def _analyze_rig(args: argparse.Namespace, cap: WeightCapture, path: Path, con) 
     rig = load_rig()
     model, sc = build_rig_model(cap, rig, k=args.k, variance=args.variance)
     head = "head rotation kept" if cap.head is not None else "no head rotation"
+    what = "rig weights (solved)" if getattr(args, "rig", False) else "ARKit weights"
     con.print(
-        f"[bold]{path.name}[/]: {cap.n_frames} frames, {len(cap.names)} ARKit weights, {cap.rate:g} fps, {head}",
+        f"[bold]{path.name}[/]: {cap.n_frames} frames, {len(cap.names)} {what}, {cap.rate:g} fps, {head}",
         soft_wrap=True,
     )
     unmapped = model.metadata["rig"].get("unmapped") or []
@@ -181,6 +205,10 @@ def add_commands(sub) -> None:
     a.add_argument("--rigid", help="comma-separated rigid markers for head stabilisation")
     a.add_argument("--no-stabilise", action="store_true", help="keep head motion in the data")
     a.add_argument("--no-fill", action="store_true", help="do not fill gaps (fails when markers are missing)")
+    a.add_argument(
+        "--rig", action="store_true",
+        help="solve a marker or landmark capture onto the realistic head first, and fit its geometry's PCA",
+    )  # fmt: skip
     a.add_argument("--show", type=int, default=5, help="components to describe (default 5)")
     a.add_argument("--progress", action="store_true", help="show a progress bar even for small files")
     a.set_defaults(func=cmd_analyze)

@@ -234,8 +234,9 @@ def fit_rig_space(
     k = int(min(max(k, 1), r, n - 1))
     A = np.linalg.solve(L.T, V[:, :k]).T  # (k, R): rig directions of unit geometry
     comps = A @ B
-    # sign: positive coefficients raise the rig shape each component moves most (PC1 opens the jaw)
-    signs = np.sign(A[np.arange(k), np.argmax(np.abs(A), axis=1)])
+    # sign: positive coefficients raise the rig shape that moves the face most in each component (PC1 opens the jaw)
+    sizes = np.linalg.norm(B.reshape(r, -1, 3), axis=2).max(axis=1)
+    signs = np.sign(A[np.arange(k), np.argmax(np.abs(A) * sizes, axis=1)])
     signs[signs == 0] = 1.0
     A *= signs[:, None]
     comps *= signs[:, None]
@@ -297,6 +298,9 @@ SHAPE_WORDS: dict[str, str] = {
 }
 """What each rig shape does, in words (shape names without their ``_L``/``_R`` side)."""
 
+DIRECTIONAL = {"jawLeft", "jawRight", "mouthLeft", "mouthRight", "eyeLookIn", "eyeLookOut"}
+"""Shapes that come in opposite pairs: one lowered reads as the other raised."""
+
 
 @dataclass(frozen=True)
 class RigReading:
@@ -328,12 +332,16 @@ def describe_rig(model: FaceModel, n: int | None = None, top: int = 5) -> list[R
         tops = [(names[j], float(row[j])) for j in order[:top]]
         words: list[str] = []
         biggest = effect[order[0]] or 1.0
-        for j in order[:4]:
-            if effect[j] < 0.35 * biggest:
-                break
+        strong = [j for j in order[:4] if effect[j] >= 0.35 * biggest]
+        for j in strong:
             base = _base(names[j])
             phrase = SHAPE_WORDS.get(base, base)
-            if row[j] < 0:
+            sides = {np.sign(row[m]) for m in strong if _base(names[m]) == base}
+            if base in DIRECTIONAL:
+                pass  # jawLeft down is jawRight up: the same motion either way
+            elif len(sides) > 1:
+                phrase += " on one side"
+            elif row[j] < 0:
                 phrase = f"undoes '{phrase}'"
             if phrase not in words:
                 words.append(phrase)

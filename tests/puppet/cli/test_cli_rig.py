@@ -41,3 +41,27 @@ def test_pc1_follows_jaw_open_on_a_recording_the_tests_never_saw(tmp_path, capsy
     assert scores.shape[0] == cap.n_frames == 4030
     assert abs(np.corrcoef(scores[:, 2], cap.column("JawOpen"))[0, 1]) >= 0.9
     assert "opens the jaw" in out.split("PC2")[0]
+
+
+def test_a_marker_capture_solved_onto_the_rig_reads_as_the_paper_does(capsys):
+    from puppet.resources import synthetic_capture_path
+
+    assert main(["analyze", str(synthetic_capture_path()), "--rig", "--show", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "solved onto the rig: 2000 frames, 39 markers, mean residual" in out
+    pc1, pc2 = out.split("PC1 (")[1].split("PC2 (")
+    assert "opens the jaw" in pc1.splitlines()[0] and "jawOpen" in pc1
+    assert "moves the jaw sideways" in pc2.splitlines()[0]
+
+
+GRID = sorted((SHARED_DATA / "speech-landmarks").glob("*_mp468.csv"))
+
+
+@pytest.mark.skipif(not GRID, reason="the GRID landmark clips are not in ../shared/data")
+@pytest.mark.parametrize("clip", GRID, ids=lambda p: p.stem)
+def test_real_speech_landmarks_solve_onto_the_rig_with_a_reported_residual(clip, capsys):
+    assert main(["analyze", str(clip), "--rig", "--show", "1"]) == 0
+    out = capsys.readouterr().out
+    residual = float(out.split("mean residual ")[1].split(" mm")[0])
+    assert 0 < residual < 5.0
+    assert "opens the jaw" in out.split("PC1 (")[1].splitlines()[0]
