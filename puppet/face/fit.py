@@ -234,7 +234,7 @@ def fit_rig_space(
     k = int(min(max(k, 1), r, n - 1))
     A = np.linalg.solve(L.T, V[:, :k]).T  # (k, R): rig directions of unit geometry
     comps = A @ B
-    # sign: positive coefficients raise the rig shape that moves the face most in each component (PC1 opens the jaw)
+    # sign: +c raises the rig shape that moves the face most in each component (PC1 opens the jaw)
     sizes = np.linalg.norm(B.reshape(r, -1, 3), axis=2).max(axis=1)
     signs = np.sign(A[np.arange(k), np.argmax(np.abs(A) * sizes, axis=1)])
     signs[signs == 0] = 1.0
