@@ -349,6 +349,13 @@ def describe_rig(model: FaceModel, n: int | None = None, top: int = 5) -> list[R
     return out
 
 
+def _rig_markers(rig) -> dict[str, int]:
+    try:
+        return {str(n): int(v) for n, v in rig.markers("layout39").items()}
+    except Exception:  # noqa: BLE001 - a rig without the layout's correspondence simply shows no markers
+        return {}
+
+
 def build_rig_model(capture, rig, k: int | None = None, variance: float = 0.99) -> tuple[FaceModel, np.ndarray]:
     """Fit the PCA face of a rig-weight capture (:class:`~puppet.capture.weights.WeightCapture`, e.g. a Live
     Link Face take) on ``rig``'s head geometry; returns the model and each frame's coefficients in sigma.
@@ -375,7 +382,10 @@ def build_rig_model(capture, rig, k: int | None = None, variance: float = 0.99) 
             # how far each shape moves the face at full weight (its largest vertex displacement): readings rank
             # a component's shapes by what they do to the face, not by their weights alone
             "shape_sizes": [float(v) for v in np.linalg.norm(np.asarray(rig.deltas), axis=2).max(axis=1)],
+            # the paper's 39 markers sampled on the head (its vertices), and their Figure 3 wireframe
+            "markers": _rig_markers(rig),
         },
+        "links": links_by_name(DEFAULT_LAYOUT),
         "rate": capture.rate,
         "units": getattr(rig, "units", "cm"),
         "source": Path(src).name if src else None,
