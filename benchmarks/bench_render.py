@@ -1,7 +1,10 @@
 """Benchmark for the renderer: offscreen frames per second at 1280 x 720 for the 39-marker face and for the
 subdivided surface up to about 50,000 vertices, with the CPU time each frame costs.
 
-Run from the repository root with ``python benchmarks/bench_render.py``; ``--quick`` is a smoke run. Every frame
+Run from the repository root with ``python benchmarks/bench_render.py``; ``--quick`` is a smoke run. ``--rig``
+times the realistic head instead: the shipped ICT-FaceKit rig (26,719 vertices) as a rig face, alone and side by
+side, drawn with its materials, back faces culled and the helper layers skipped; for comparison, the same head
+with nothing culled (``--rig-k`` components, default 16). Every frame
 gets new coefficients (so the blend pass runs each time) and ends with ``ctx.finish()``, so the wall time is the
 GPU's too. The CPU time is ``time.process_time()`` over the frame: on a software rasteriser (llvmpipe) it
 includes the rasteriser's worker threads, so it can exceed the wall time.
@@ -30,7 +33,7 @@ except ImportError:  # a checkout that was not installed with ``pip install -e .
 from puppet.capture.formats import read_capture  # noqa: E402
 from puppet.face.fit import build_model  # noqa: E402
 from puppet.render.mesh import levels_for_vertices, subdivided_counts  # noqa: E402
-from puppet.resources import default_capture_path  # noqa: E402
+from puppet.resources import synthetic_capture_path  # noqa: E402
 
 TARGET_VERTICES = 50_000
 """The "large face" of the benchmark: the subdivision level whose vertex count is closest to this."""
@@ -60,6 +63,42 @@ def cases(quick: bool) -> list[dict[str, Any]]:
     return out
 
 
+def rig_cases(quick: bool) -> list[dict[str, Any]]:
+    """What to time with ``--rig``: the rig face alone (with and without back-face culling) and side by side."""
+    out = [
+        {"label": "rig face (ICT head)", "levels": 0, "mode": "surface", "markers": False, "pair": False},
+        {"label": "rig face, nothing culled", "levels": 0, "mode": "surface", "markers": False, "pair": False},
+        {"label": "rig face, side by side", "levels": 0, "mode": "surface", "markers": False, "pair": True},
+    ]
+    out[1]["cull"] = False
+    return out[:1] + out[2:] if quick else out
+
+
+def rig_model(k: int = 16):
+    """A rig face over the shipped head, as a fitted one is: every rig vertex, the rig's triangles and parts
+    (``metadata["rig"]``), and ``k`` orthonormal components, the leading principal directions of the rig's
+    expression shapes (their stddev the shapes' spread along each)."""
+    import json as _json
+
+    from puppet.face.model import FaceModel
+    from puppet.resources import data_path
+
+    with np.load(data_path("ict_head.npz"), allow_pickle=False) as data:
+        neutral = data["neutral"].astype(np.float64)
+        deltas = data["deltas"].astype(np.float64).reshape(len(data["names"]), -1)
+        names = [str(n) for n in data["names"]]
+        parts = _json.loads(str(data["parts"]))
+    k = int(min(max(k, 1), len(deltas)))
+    _, sv, vt = np.linalg.svd(deltas, full_matrices=False)
+    meta = {
+        "kind": "mesh",
+        "mesh": {"n_vertices": len(neutral)},
+        "rig": {"name": "ict_head", "shapes": names, "parts": parts, "units": "cm"},
+    }
+    var = sv**2
+    return FaceModel(neutral.ravel(), vt[:k], sv[:k] / np.sqrt(len(deltas)), var[:k] / var.sum(), meta)
+
+
 def coefficient_walk(n: int, k: int, seed: int = 0) -> np.ndarray:
     """(n, k) smooth coefficients within about +-2 sigma: every frame differs, as when a performer plays."""
     rng = np.random.default_rng(seed)
@@ -74,6 +113,8 @@ def time_case(case: dict[str, Any], model, size: tuple[int, int], samples: int, 
     studio = off.OffscreenStudio(
         size, left=model, right=model if case["pair"] else None, levels=case["levels"], samples=samples
     )
+    for renderer in studio.studio.renderers:
+        renderer.cull_back_faces = case.get("cull", True)
     try:
         coeffs = coefficient_walk(frames + 5, model.k)
         for c in coeffs[:5]:
@@ -100,7 +141,7 @@ def time_case(case: dict[str, Any], model, size: tuple[int, int], samples: int, 
         return {
             **case,
             "vertices": (mesh.n_vertices if surface else mesh.n_markers) * faces,
-            "triangles": (len(mesh.triangles) if surface else 0) * faces,
+            "triangles": (studio.left.n_triangles if surface else 0) * faces,
             "lines": (len(mesh.links) if (not surface or case["markers"]) else 0) * faces,
             "fps": frames / total,
             "wall_ms": 1e3 * statistics.median(wall),
@@ -121,6 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", default="1280x720", help="framebuffer size, WIDTHxHEIGHT (default 1280x720)")
     parser.add_argument("--samples", type=int, default=4, help="MSAA samples (default 4; 0 for none)")
     parser.add_argument("--json", type=Path, default=None, help="also write the numbers to this file")
+    parser.add_argument("--rig", action="store_true", help="time the realistic head (the shipped rig) instead")
+    parser.add_argument("--rig-k", type=int, default=16, help="components of the rig face (default 16)")
     args = parser.parse_args(argv)
     frames = args.frames or (20 if args.quick else 120)
     width, height = (int(v) for v in args.size.lower().split("x"))
@@ -136,9 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     samples = min(args.samples, probe.max_samples)
     probe.release()
 
-    model, _ = build_model(read_capture(default_capture_path()))
+    model = rig_model(args.rig_k) if args.rig else build_model(read_capture(synthetic_capture_path()))[0]
     results = []
-    for case in cases(args.quick):
+    for case in rig_cases(args.quick) if args.rig else cases(args.quick):
         r = time_case(case, model, (width, height), samples, frames)
         if samples:  # the same without multisampling, whose resolve is dear on a software rasteriser
             r["fps_no_msaa"] = time_case(case, model, (width, height), 0, frames)["fps"]
@@ -171,14 +214,22 @@ def main(argv: list[str] | None = None) -> int:
             *([f"{r['fps_no_msaa']:.1f}"] if samples else []),
         )
     console.print(table)
-    counts = subdivided_counts(model_triangles(model), model.dim // 3, 6)
-    console.print(
-        "Vertices per level (default face): "
-        + ", ".join(f"L{i} {v:,}" for i, (v, _) in enumerate(counts))
-        + f". The ~{TARGET_VERTICES:,}-vertex case is the level closest in ratio (levels quadruple the triangles)."
-        " Each frame: new coefficients, the blend pass (transform feedback), the draw and an MSAA resolve;"
-        " CPU time includes the software rasteriser's threads."
-    )
+    if args.rig:
+        console.print(
+            f"The rig face: {model.dim // 3:,} vertices, k = {model.k}; triangles are those drawn (the helper"
+            " layers left out). Each frame: new coefficients, the blend pass (transform feedback), the opaque"
+            " parts (back faces culled but for the iris and lashes), the cornea and lashes blended over them, and"
+            " an MSAA resolve; CPU time includes the software rasteriser's threads."
+        )
+    else:
+        counts = subdivided_counts(model_triangles(model), model.dim // 3, 6)
+        console.print(
+            "Vertices per level (default face): "
+            + ", ".join(f"L{i} {v:,}" for i, (v, _) in enumerate(counts))
+            + f". The ~{TARGET_VERTICES:,}-vertex case is the level closest in ratio (levels quadruple the"
+            " triangles). Each frame: new coefficients, the blend pass (transform feedback), the draw and an MSAA"
+            " resolve; CPU time includes the software rasteriser's threads."
+        )
     if args.json:
         args.json.write_text(
             json.dumps(

@@ -2,8 +2,9 @@
 
 ``mesh`` (numpy and scipy only) turns a model into a subdivided surface and the bases the GPU blends; ``gl``
 draws them (:class:`FaceRenderer`, :class:`Studio`) with the GLSL of ``shaders/`` (``shader_source``), seen by a
-``camera`` (:class:`Camera`) and skinned by ``paint``; ``offscreen`` renders without a window
-(:class:`OffscreenStudio`). The names are imported on first use, so ``puppet.render.mesh`` needs no OpenGL.
+``camera`` (:class:`Camera`) and skinned by ``paint`` (a painted map, and a material per part of the shipped
+head, whose geometry ``rig`` reads); ``offscreen`` renders without a window (:class:`OffscreenStudio`). The
+names are imported on first use, so ``puppet.render.mesh`` needs no OpenGL.
 """
 
 from __future__ import annotations

@@ -14,6 +14,12 @@ dots, both expanded by geometry shaders since core profiles have no wide lines),
 (Lambert with a little Blinn-Phong: a warm key, a cool fill, a rim and a sky/ground ambient) with eyes, brows
 and lips painted in a texture over the rest face, and ``markers=True`` overlays the wireframe on the surface.
 
+A rig face (the shipped ICT-FaceKit head, :mod:`puppet.render.rig`) also carries a material per vertex
+(:func:`puppet.render.paint.rig_materials`): the face part samples the painted map (skin, lips, brows), the
+other parts their own albedo, and the shader draws the iris and pupil, the clear cornea and the lash strands as
+patterns. Its triangles are drawn in layers: the opaque ones, then the cornea and the lashes blended over them
+(premultiplied "over", depth writes off); the kit's transparent helper layers are left out.
+
 The GLSL is in ``shaders/`` (:mod:`puppet.render.shader_source`), the camera in :mod:`puppet.render.camera` and
 the painted albedo in :mod:`puppet.render.paint`.
 """
@@ -29,8 +35,9 @@ from puppet.capture.layout import FaceLayout
 from puppet.face.model import FaceModel
 from puppet.render.camera import Camera
 from puppet.render.mesh import FaceMesh
-from puppet.render.paint import paint_map
-from puppet.render.shader_source import shader_source
+from puppet.render.paint import paint_map, rig_materials
+from puppet.render.rig import unit_mm
+from puppet.render.shader_source import shader_source, with_defines
 
 __all__ = ["DEFAULT_BACKGROUND", "MAX_COMPONENTS", "MODES", "FaceRenderer", "Studio"]
 
@@ -97,6 +104,11 @@ class FaceRenderer:
         self._coeffs = np.zeros(MAX_COMPONENTS, dtype=np.float32)
         self._blended: dict[str, bytes | None] = {"surface": None, "wire": None}
         self._paint_tex: moderngl.Texture | None = None
+        self._rig = None
+        self._detail_progs: dict[int, moderngl.Program] = {}
+        self.cull_back_faces = True
+        """Whether the parts whose winding is known (a rig's) are drawn without their back faces: the same image,
+        fewer triangles to rasterise (False only to measure what culling saves)."""
         self._blend_surface = ctx.program(
             vertex_shader=shader_source("blend_surface.vert.glsl"), varyings=["v_world", "v_normal"]
         )
@@ -169,6 +181,21 @@ class FaceRenderer:
         block = np.stack([sb, tb[0], tb[1]], axis=2)  # (k+1, V, 3 which, 3 xyz)
         return block.transpose(1, 0, 2, 3).reshape(-1, 3)
 
+    def _moving_runs(self, texels: np.ndarray, gap: int = 64) -> list[tuple[int, int]]:
+        """The (first, count) runs of surface vertices the coefficients move (some component displaces the vertex
+        or its tangents), runs less than ``gap`` apart merged: after the first blend pass only these are blended
+        again (a rig's skull, most of its eyeballs and the back of its teeth stay where the mean puts them)."""
+        n, k = self._n_surface, self.mesh.k
+        if not n:
+            return []
+        block = texels[: n * 3 * (k + 1)].reshape(n, k + 1, 9)[:, :k]
+        idx = np.flatnonzero(np.any(block != 0.0, axis=(1, 2)))
+        if not len(idx):
+            return []
+        cuts = np.flatnonzero(np.diff(idx) > gap)
+        starts, ends = idx[np.r_[0, cuts + 1]], idx[np.r_[cuts, len(idx) - 1]] + 1
+        return [(int(a), int(b - a)) for a, b in zip(starts, ends, strict=True)]
+
     def _wire_texels(self) -> np.ndarray:
         return self.mesh.wire_basis().transpose(1, 0, 2).reshape(-1, 3)  # (M (k+1), 3)
 
@@ -181,28 +208,38 @@ class FaceRenderer:
         self.mesh = FaceMesh.from_model(model, self._layout, self._levels)
         mesh = self.mesh
         ctx = self.ctx
-        self._surface_tex, self._surface_width = self._texture(self._surface_texels())
+        surface_texels = self._surface_texels()
+        self._surface_tex, self._surface_width = self._texture(surface_texels)
         self._wire_tex, self._wire_width = self._texture(self._wire_texels())
         n_surf = mesh.n_vertices if len(mesh.triangles) else 0
         self._surface_vbo = self._buffer(reserve=max(n_surf, 1) * 24)
         self._wire_vbo = self._buffer(reserve=mesh.n_wire * 12)
+        material, detail, triangles, self._batches = self._materials()
         self._paint_buf = self._buffer(self._paint())
+        material_buf = self._buffer(material)
+        detail_buf = self._buffer(detail)
         colors = np.tile(np.array(_MARKER_COLOR, np.float32), (mesh.n_wire, 1))
         for region in mesh.layout.regions:
             if region in _REGION_COLORS:
                 colors[mesh.region(region)] = _REGION_COLORS[region]
         colors_buf = self._buffer(colors)
         link_colors_buf = self._buffer(np.tile(np.array(_LINK_COLOR, np.float32), (mesh.n_wire, 1)))
-        tri_buf = self._buffer(mesh.triangles.astype(np.int32))
+        tri_buf = self._buffer(triangles.astype(np.int32))
         link_buf = self._buffer(mesh.links.astype(np.int32))
         self._blend_surface_vao = ctx.vertex_array(self._blend_surface, [])
         self._blend_wire_vao = ctx.vertex_array(self._blend_wire, [])
-        self._surface_vao = ctx.vertex_array(
-            self._surface_prog,
-            [(self._surface_vbo, "3f 3f", "in_pos", "in_normal"), (self._paint_buf, "4f", "in_paint")],
-            index_buffer=tri_buf,
-            index_element_size=4,
-        )
+        attributes = [
+            (self._surface_vbo, "3f 3f", "in_pos", "in_normal"),
+            (self._paint_buf, "4f", "in_paint"),
+            (material_buf, "4f", "in_material"),
+            (detail_buf, "4f", "in_detail"),
+        ]
+        self._surface_vaos = {}
+        for code in sorted({batch[4] for batch in self._batches} | {0}):
+            prog = self._surface_program(code)
+            used = [a for a in attributes if all(prog.get(name, None) is not None for name in a[2:])]
+            self._surface_vaos[code] = ctx.vertex_array(prog, used, index_buffer=tri_buf, index_element_size=4)
+        self._surface_vao = self._surface_vaos[0]
         self._line_vao = ctx.vertex_array(
             self._line_prog,
             [(self._wire_vbo, "3f", "in_pos"), (link_colors_buf, "3f", "in_color")],
@@ -215,23 +252,52 @@ class FaceRenderer:
         self._objects += [
             self._blend_surface_vao,
             self._blend_wire_vao,
-            self._surface_vao,
+            *self._surface_vaos.values(),
             self._line_vao,
             self._point_vao,
         ]
         self._n_surface = n_surf
-        self._n_tri_indices = int(mesh.triangles.size)
+        self._surface_runs = self._moving_runs(surface_texels)
+        self._n_tri_indices = int(triangles.size)
         self._n_link_indices = int(mesh.links.size)
         # an overlay sits this far in front of the surface: the most a marker lies under the subdivided skin
         gap = np.linalg.norm(mesh.S[: mesh.n_markers] @ mesh.mean - mesh.mean, axis=1).max() if n_surf else 0.0
-        self._overlay_bias = float(gap) + 2.0
+        self._overlay_bias = float(gap) + 2.0 / unit_mm(mesh.units)
         self._blended = {"surface": None, "wire": None}
         self._paint_uniforms()
 
     def _paint(self) -> np.ndarray:
-        """Static per-vertex data: the rest-face position the painted eyes, brows and lips are drawn in."""
+        """Static per-vertex data: the rest-face position the painted eyes, brows and lips are drawn in, and how
+        much the painted map applies there (everywhere but on a rig's parts other than its face)."""
         rest = self.mesh.S @ self.mesh.mean
-        return np.c_[rest, np.zeros(len(rest))].astype(np.float32)
+        painted = self._rig.painted if self._rig is not None else np.ones(len(rest))
+        return np.c_[rest, painted].astype(np.float32)
+
+    def _surface_program(self, detail: int) -> moderngl.Program:
+        """The surface program that draws pattern ``detail`` (:data:`puppet.render.paint.DETAILS`; 0 the plain
+        surface): one variant of the surface shader each, made when a face first needs it."""
+        if detail == 0:
+            return self._surface_prog
+        if detail not in self._detail_progs:
+            frag = with_defines(shader_source("surface.frag.glsl"), DETAIL=detail)
+            self._detail_progs[detail] = self.ctx.program(
+                vertex_shader=shader_source("surface.vert.glsl"), fragment_shader=frag
+            )
+        return self._detail_progs[detail]
+
+    def _materials(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, int, bool, bool, int]]]:
+        """Per vertex, the material (linear albedo, specular) and the pattern the surface shader draws, then the
+        triangles in draw order and their batches ``(first, count, cull, blended, detail)``: for a rig face from
+        its parts (:meth:`puppet.render.paint.RigMaterials.order`), for any other the painted map alone, every
+        triangle plain, opaque and two-sided (a marker face's winding is not known)."""
+        mesh = self.mesh
+        self._rig = rig_materials(mesh) if mesh.rig is not None and len(mesh.triangles) else None
+        if self._rig is None:
+            n = max(mesh.n_vertices, 1)
+            batches = [(0, len(mesh.triangles), False, False, 0)] if len(mesh.triangles) else []
+            return np.ones((n, 4), np.float32), np.zeros((n, 4), np.float32), mesh.triangles, batches
+        triangles, batches = self._rig.order(mesh.triangles)
+        return self._rig.material, self._rig.detail, triangles, batches
 
     def _paint_uniforms(self) -> None:
         """(Re)draw the albedo map of the painted eyes, brows and lips and point the surface shader at it."""
@@ -246,7 +312,12 @@ class FaceRenderer:
         tex.build_mipmaps()
         tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
         self._paint_tex = tex
-        self._surface_prog["u_paint_box"].value = tuple(float(b) for b in box)
+        for prog in self._surface_programs():
+            prog["u_paint_box"].value = tuple(float(b) for b in box)
+
+    def _surface_programs(self) -> list[moderngl.Program]:
+        """The surface programs this face draws with (the plain one and the variants its batches need)."""
+        return [self._surface_prog, *self._detail_progs.values()]
 
     # -------------------------------------------------------------------------------------------- per frame
     def update_face(self, model: FaceModel) -> None:
@@ -257,7 +328,9 @@ class FaceRenderer:
             self.model = model
             self.mesh.set_model(model)
             if self._n_surface:
-                self._write_texels(self._surface_tex, self._surface_texels())
+                texels = self._surface_texels()
+                self._write_texels(self._surface_tex, texels)
+                self._surface_runs = self._moving_runs(texels)
             self._write_texels(self._wire_tex, self._wire_texels())
             self._paint_buf.write(self._paint().tobytes())
             self._blended = {"surface": None, "wire": None}
@@ -281,6 +354,9 @@ class FaceRenderer:
         key = self._coeffs.tobytes()
         if self._blended[what] == key:
             return
+        runs = [(0, self._n_surface if what == "surface" else self.mesh.n_wire)]
+        if what == "surface" and self._blended[what] is not None:  # the still vertices hold from the last pass
+            runs = self._surface_runs
         if what == "surface":
             prog, vao, vbo, n = self._blend_surface, self._blend_surface_vao, self._surface_vbo, self._n_surface
             tex, width = self._surface_tex, self._surface_width
@@ -297,7 +373,8 @@ class FaceRenderer:
             # default one is not: bind a 1 x 1 one for the pass, then give the caller's back
             previous = self.ctx.fbo
             self._tf_fbo.use()
-            vao.transform(vbo, mode=moderngl.POINTS, vertices=n)
+            for first, count in runs:
+                vao.transform(vbo, mode=moderngl.POINTS, vertices=count, first=first, buffer_offset=24 * first)
             if previous is not None and previous is not self._tf_fbo:
                 previous.use()
         self._blended[what] = key
@@ -344,14 +421,44 @@ class FaceRenderer:
         ctx.disable(moderngl.CULL_FACE)
         if surface:
             ctx.disable(moderngl.BLEND)
-            prog = self._surface_prog
             self._paint_tex.use(1)
-            prog["u_paint"].value = 1
-            prog["u_view"].write(view)
-            prog["u_proj"].write(proj)
-            self._surface_vao.render(moderngl.TRIANGLES, vertices=self._n_tri_indices)
+            for prog in self._surface_programs():
+                prog["u_paint"].value = 1
+                prog["u_view"].write(view)
+                prog["u_proj"].write(proj)
+            self._draw_batches()
         if not surface or markers:
             self._draw_wire((w, h), view, proj, overlay=surface)
+
+    @property
+    def n_triangles(self) -> int:
+        """Triangles the surface draws (a rig's hidden helper layers left out)."""
+        return self._n_tri_indices // 3
+
+    def _draw_batches(self) -> None:
+        """Draw the surface's batches in order: opaque ones, back faces culled where the winding is known, then
+        the blended ones (a rig's cornea and lashes), premultiplied "over" with depth tested but not written."""
+        ctx = self.ctx
+        fbo = ctx.fbo
+        try:
+            for first, count, cull, blended, detail in self._batches:
+                if cull and self.cull_back_faces:
+                    ctx.enable(moderngl.CULL_FACE)
+                else:
+                    ctx.disable(moderngl.CULL_FACE)
+                if blended:
+                    ctx.enable(moderngl.BLEND)
+                    ctx.blend_func = (
+                        moderngl.ONE,
+                        moderngl.ONE_MINUS_SRC_ALPHA,
+                        moderngl.ONE,
+                        moderngl.ONE_MINUS_SRC_ALPHA,
+                    )
+                    fbo.depth_mask = False
+                self._surface_vaos[detail].render(moderngl.TRIANGLES, vertices=3 * count, first=3 * first)
+        finally:
+            fbo.depth_mask = True
+            ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
 
     def _draw_wire(self, size: tuple[int, int], view: bytes, proj: bytes, overlay: bool) -> None:
         ctx = self.ctx
@@ -409,9 +516,10 @@ class FaceRenderer:
         if self._paint_tex is not None:
             self._paint_tex.release()
             self._paint_tex = None
-        for prog in self._programs:
+        for prog in [*self._programs, *self._detail_progs.values()]:
             prog.release()
         self._programs = []
+        self._detail_progs = {}
         self._tf_fbo.release()
         self._tf_rb.release()
 

@@ -15,14 +15,15 @@ in ratio to a target, so the benchmark's "50,000-vertex face" is level 5 (29,024
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
 
 from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout, layout_from_json
 from puppet.face.model import FaceModel
+from puppet.render.rig import RigData, face_box, load_rig
 
 __all__ = [
     "FaceMesh",
@@ -316,6 +317,21 @@ def _model_marker_map(model: FaceModel, layout: FaceLayout) -> np.ndarray:
     return out
 
 
+def _rig_of(model: FaceModel) -> RigData | None:
+    """The shipped rig a mesh face is drawn over (``metadata["rig"]["name"]``, its parts from the metadata when
+    given), or None when the face names none or has another vertex count than that rig."""
+    meta = model.metadata.get("rig")
+    if not isinstance(meta, Mapping):
+        return None
+    rig = load_rig(str(meta.get("name") or "ict_head"))
+    if rig.n_vertices != model.dim // 3:
+        return None
+    parts = meta.get("parts")
+    if isinstance(parts, Mapping) and parts:
+        rig = replace(rig, parts={str(k): (int(v[0]), int(v[1])) for k, v in parts.items()})
+    return rig
+
+
 @dataclass(eq=False)
 class FaceMesh:
     """A face model ready to draw: markers in the model's order, its wireframe, and the subdivided surface.
@@ -326,7 +342,8 @@ class FaceMesh:
     ``S`` is ``L_fine @ S_loop @ inv(L_0)``: the Loop limit surface through the markers themselves, so the skin
     passes through every marker and the outline and the mouth keep their captured size; without it ``S`` is
     plain Loop subdivision ``S_loop``, which shrinks towards the markers' B-spline. Markers the layout does not
-    name get no surface.
+    name get no surface. A rig face (``metadata["rig"]``, :mod:`puppet.render.rig`) keeps its rig in ``rig``
+    (triangles, parts, landmarks) and its ``units``.
     """
 
     names: list[str]
@@ -346,6 +363,8 @@ class FaceMesh:
     where: dict[str, int] = field(default_factory=dict)
     marker_vertices: np.ndarray | None = None
     display: tuple[float, np.ndarray, np.ndarray] | None = None
+    rig: RigData | None = None
+    units: str = "mm"
 
     @property
     def is_mesh_face(self) -> bool:
@@ -358,11 +377,21 @@ class FaceMesh:
         its markers, shown in the marker frame and units when the face file carries the alignment."""
         info = model.metadata.get("mesh") or {}
         m = model.dim // 3
-        faces = np.asarray(info.get("faces") or np.zeros((0, 3)), dtype=np.int64).reshape(-1, 3)
+        rig = _rig_of(model)
+        faces_in = info.get("faces")  # a rig face may leave its triangles out: they are the rig's
+        if faces_in is None:
+            faces_in = rig.triangles if rig is not None else np.zeros((0, 3))
+        faces = np.asarray(faces_in, dtype=np.int64).reshape(-1, 3)
         faces = faces[np.all((faces >= 0) & (faces < m), axis=1)]
-        bound = np.asarray(info.get("bound") or [], dtype=np.int64)
-        bound = bound[(bound >= 0) & (bound < m)]
         marker_names = list(info.get("markers") or [])
+        bound_in = info.get("bound") or []
+        rig_markers = (model.metadata.get("rig") or {}).get("markers") if rig is not None else None
+        if not len(bound_in) and isinstance(rig_markers, Mapping):  # a rig's own markers: name -> vertex
+            marker_names, bound_in = list(rig_markers), [int(v) for v in rig_markers.values()]
+        elif not len(bound_in) and rig_markers:
+            bound_in = [int(v) for v in rig_markers]
+        bound = np.asarray(bound_in, dtype=np.int64).reshape(-1)
+        bound = bound[(bound >= 0) & (bound < m)]
         links: list[tuple[int, int]] = []
         if len(marker_names) == len(bound):
             at = {n: i for i, n in enumerate(marker_names)}
@@ -393,6 +422,8 @@ class FaceMesh:
             interpolate=False,
             marker_vertices=bound,
             display=display,
+            rig=rig,
+            units=str((model.metadata.get("rig") or {}).get("units", "cm")) if rig is not None else "mm",
         )
         mesh.S_loop = mesh.S
         mesh.set_model(model)
@@ -534,6 +565,10 @@ class FaceMesh:
         return self.indices(self.layout.regions.get(region, ()))
 
     def bounds(self, coeffs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(lo, hi) corners of the axis-aligned box around the markers (the mean face by default)."""
+        """(lo, hi) corners of the axis-aligned box around the markers (the mean face by default); for a rig face
+        the box a camera frames it by, the face from chin to brows (:func:`puppet.render.rig.face_box`), not the
+        whole head with its neck."""
         pts = self.mean if coeffs is None else self.markers(coeffs)
+        if self.rig is not None:
+            return face_box(pts, self.rig.landmarks, self.units)
         return pts.min(axis=0), pts.max(axis=0)

@@ -1,7 +1,8 @@
 """The GLSL of the renderer and the studio overlay, read from the package's ``shaders/*.glsl`` files.
 
 Files are named ``<name>.<stage>.glsl`` (``vert``, ``geom``, ``frag``); ``<name>.inc.glsl`` are shared snippets,
-pulled in by a line ``#include "<file>"`` (GLSL has no includes of its own). Pure Python: no OpenGL needed.
+pulled in by a line ``#include "<file>"`` (GLSL has no includes of its own). One file may hold several variants
+of a shader, chosen by ``#if`` on a macro that :func:`with_defines` sets. Pure Python: no OpenGL needed.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import functools
 import re
 from importlib.resources import files
 
-__all__ = ["shader_source"]
+__all__ = ["shader_source", "with_defines"]
 
 _INCLUDE = re.compile(r'^[ \t]*#include[ \t]+"([^"]+)"[ \t]*(?:\n|$)', re.MULTILINE)
 
@@ -24,6 +25,16 @@ def _read(name: str) -> str:
 def shader_source(name: str) -> str:
     """The source of ``shaders/<name>`` (e.g. ``"surface.frag.glsl"``) with its ``#include`` lines expanded."""
     return _expand(name, ())
+
+
+def with_defines(source: str, **defines: int) -> str:
+    """``source`` with a ``#define NAME value`` line for each keyword after its ``#version`` line (which must come
+    first): a variant of one shader file compiled without the branches it does not take."""
+    head, sep, body = source.partition("\n")
+    if not head.startswith("#version"):
+        raise ValueError("a shader must start with its #version line")
+    lines = "".join(f"#define {name} {int(value)}\n" for name, value in defines.items())
+    return head + sep + lines + body
 
 
 def _expand(name: str, stack: tuple[str, ...]) -> str:

@@ -1,40 +1,107 @@
 #version 330 core
+// DETAIL picks the variant (puppet.render.paint.DETAILS): 0 the plain surface, 1 the iris, 2 the cornea over the
+// sclera, 3 the lashes; each is its own program (with_defines), so no fragment pays for the others' branches
+#ifndef DETAIL
+#define DETAIL 0
+#endif
 in vec3 v_view_pos;
 in vec3 v_view_normal;
 in vec4 v_paint;
+in vec4 v_material;
+in vec4 v_detail;
 out vec4 f_color;
 
 uniform sampler2D u_paint;   // albedo (linear) and specular mask, over the rest face's (|x|, y)
-uniform vec4 u_paint_box;    // |x| and y of the map's corner, and its width and height (mm)
+uniform vec4 u_paint_box;    // |x| and y of the map's corner, and its width and height (model units)
+
+// lights in view space, so the face stays lit as the camera orbits
+const vec3 KEY_DIR = normalize(vec3(-0.45, 0.55, 0.70));
+const vec3 FILL_DIR = normalize(vec3(0.75, 0.05, 0.55));
+const vec3 RIM_DIR = normalize(vec3(0.30, 0.45, -0.85));
+const vec3 KEY = vec3(1.00, 0.93, 0.84) * 2.2;
+const vec3 FILL = vec3(0.55, 0.66, 0.86) * 0.75;
+const vec3 RIM = vec3(0.90, 0.92, 1.00) * 0.6;
+
+// Lambert with a little Blinn-Phong: a warm key, a cool fill, a rim and a sky/ground ambient (linear light)
+vec3 shade(vec3 albedo, float spec_mask, float shininess, vec3 n, vec3 v) {
+    float wrap = 0.25;
+    float dk = max((dot(n, KEY_DIR) + wrap) / (1.0 + wrap), 0.0);
+    float df = max((dot(n, FILL_DIR) + wrap) / (1.0 + wrap), 0.0);
+    vec3 sky = vec3(0.36, 0.40, 0.48), ground = vec3(0.20, 0.15, 0.12);
+    vec3 ambient = mix(ground, sky, 0.5 + 0.5 * n.y) * 0.35;
+    vec3 diffuse = albedo * (KEY * dk + FILL * df + ambient);
+    vec3 h = normalize(KEY_DIR + v);
+    float spec = pow(max(dot(n, h), 0.0), shininess) * 0.10 * spec_mask * step(0.0, dot(n, KEY_DIR));
+    float f1 = 1.0 - max(dot(n, v), 0.0);
+    float fres = f1 * f1 * f1;
+    vec3 edge = RIM * fres * max(dot(n, RIM_DIR) + 0.6, 0.0) * 0.5 + albedo * fres * 0.25;
+    return diffuse + KEY * spec + edge;
+}
+
+// linear light to the sRGB written out, with a gentle shoulder instead of clipping
+vec3 display(vec3 color) {
+    color = color / (1.0 + 0.15 * color);
+    return pow(clamp(color, 0.0, 1.0), vec3(1.0 / 2.2));
+}
+
+#if DETAIL == 1
+// the iris at p (in iris radii from the gaze axis): radial fibres, a light collarette, a dark limbal ring and
+// the pupil (its radius in iris radii); beyond the iris the dark rim seen through the edge of the cornea, and
+// black inside the eyeball (seen through the pupil, a hole in the kit's iris)
+vec3 iris(vec2 p, float pupil, vec3 base) {
+    float r = length(p);
+    float a = atan(p.y, p.x);
+    float aa = max(fwidth(r), 1e-4);
+    float fibre = 0.5 + 0.5 * sin(a * 41.0 + 2.5 * sin(a * 7.0 + r * 9.0));
+    vec3 c = base * (0.70 + 0.45 * fibre * smoothstep(pupil, 1.0, r));
+    c = mix(c, base * 1.9, 0.55 * (1.0 - smoothstep(0.0, 0.25, abs(r - pupil * 1.6))));  // collarette
+    c *= 1.0 - 0.65 * smoothstep(0.72, 1.0, r);                                            // limbal ring
+    c = mix(vec3(0.004), c, smoothstep(pupil - aa, pupil + aa, r));                        // pupil
+    return r > 1.0 ? base * 0.25 * (1.0 - smoothstep(1.2, 1.6, r)) : c;
+}
+#endif
 
 void main() {
     vec3 n = normalize(v_view_normal);
     if (!gl_FrontFacing) n = -n;
     vec3 v = normalize(-v_view_pos);
     vec2 uv = (vec2(abs(v_paint.x), v_paint.y) - u_paint_box.xy) / u_paint_box.zw;
-    vec4 paint = texture(u_paint, uv);
-    vec3 albedo = paint.rgb;  // linearised when the map is made: no per-pixel pow
-    float spec_mask = paint.a * 2.5;
+    vec4 paint = texture(u_paint, uv);  // linearised when the map is made: no per-pixel pow
+    vec3 albedo = mix(v_material.rgb, paint.rgb, v_paint.w);
+    float spec_mask = mix(v_material.a, paint.a * 2.5, v_paint.w);
 
-    // lights in view space, so the face stays lit as the camera orbits
-    vec3 key_dir = normalize(vec3(-0.45, 0.55, 0.70));
-    vec3 fill_dir = normalize(vec3(0.75, 0.05, 0.55));
-    vec3 rim_dir = normalize(vec3(0.30, 0.45, -0.85));
-    vec3 key = vec3(1.00, 0.93, 0.84) * 2.2;
-    vec3 fill = vec3(0.55, 0.66, 0.86) * 0.75;
-    vec3 rim = vec3(0.90, 0.92, 1.00) * 0.6;
-    float wrap = 0.25;
-    float dk = max((dot(n, key_dir) + wrap) / (1.0 + wrap), 0.0);
-    float df = max((dot(n, fill_dir) + wrap) / (1.0 + wrap), 0.0);
-    vec3 sky = vec3(0.36, 0.40, 0.48), ground = vec3(0.20, 0.15, 0.12);
-    vec3 ambient = mix(ground, sky, 0.5 + 0.5 * n.y) * 0.35;
-    vec3 diffuse = albedo * (key * dk + fill * df + ambient);
-    vec3 h = normalize(key_dir + v);
-    float spec = pow(max(dot(n, h), 0.0), 28.0) * 0.10 * spec_mask * step(0.0, dot(n, key_dir));
-    float f1 = 1.0 - max(dot(n, v), 0.0);
-    float fres = f1 * f1 * f1;
-    vec3 edge = rim * fres * max(dot(n, rim_dir) + 0.6, 0.0) * 0.5 + albedo * fres * 0.25;
-    vec3 color = diffuse + key * spec + edge;
-    color = color / (1.0 + 0.15 * color);           // a gentle shoulder instead of clipping
-    f_color = vec4(pow(clamp(color, 0.0, 1.0), vec3(1.0 / 2.2)), 1.0);
+#if DETAIL == 1  // the iris, under the clear cornea
+    albedo = iris(v_detail.yz, v_detail.w, albedo);
+    f_color = vec4(display(shade(albedo, spec_mask, 28.0, n, v)), 1.0);
+#elif DETAIL == 2  // the eyeball's outer shell: sclera, clear over the iris, wet all over
+    {
+        float r = length(v_detail.yz);
+        float aa = max(fwidth(r), 1e-4);
+        float opacity = smoothstep(1.0 - aa, 1.12 + aa, r);
+        vec3 lit = shade(albedo, spec_mask, 28.0, n, v) * opacity;
+        vec3 h = normalize(KEY_DIR + v);
+        float glint = pow(max(dot(n, h), 0.0), 400.0) * 3.0 + pow(max(dot(n, normalize(FILL_DIR + v)), 0.0), 300.0);
+        float f1 = 1.0 - max(dot(n, v), 0.0);
+        vec3 wet = vec3(glint) + vec3(0.05) * f1 * f1;
+        f_color = vec4(display(lit + wet), opacity);  // premultiplied: drawn "over" (ONE, ONE_MINUS_SRC_ALPHA)
+    }
+#elif DETAIL == 3  // lash strands on the lash cards: dense at the root, tapering, fading at the tip
+    {
+        float t = clamp(v_detail.z, 0.0, 1.0);
+        bool lower = v_detail.w < 0.0;  // the lower lid's cards: sparser and shorter
+        float card = abs(v_detail.w);
+        float s = v_detail.y / (lower ? 0.9 : 0.5) + 0.37 * card + 0.25 * sin(v_detail.y * 1.9 + card);
+        float d = abs(fract(s) - 0.5);
+        float width = mix(0.40, 0.08, t);
+        float aa = max(fwidth(s), 1e-4);
+        float cover = (1.0 - smoothstep(0.5 * width - 0.5 * aa, 0.5 * width + 0.5 * aa, d)) * min(1.0, width / aa);
+        float tip = lower ? 0.5 : 1.0;
+        cover *= (lower ? 0.6 : 1.0) * (1.0 - smoothstep(0.4 * tip, tip, t));
+        cover = max(cover, (lower ? 0.25 : 1.0) * (1.0 - smoothstep(0.03, 0.12, t)));
+        float lit = 0.5 + 0.8 * max(dot(n, KEY_DIR), 0.0);  // no rim or fill: a lash stays dark against the eye
+        f_color = vec4(display(albedo * lit) * cover, cover);
+    }
+#else
+    f_color = vec4(display(shade(albedo, spec_mask, 28.0, n, v)), 1.0);
+#endif
 }

@@ -3,15 +3,21 @@ uniform mat4 u_view;
 uniform mat4 u_proj;
 in vec3 in_pos;
 in vec3 in_normal;
-in vec4 in_paint;            // rest-face position (mm); w unused
+in vec4 in_paint;            // rest-face position (model units); w: how much the painted map applies
+in vec4 in_material;         // linear albedo and specular weight, where the map does not apply
+in vec4 in_detail;           // the pattern drawn on the surface (0 none) and its coordinates
 out vec3 v_view_pos;
 out vec3 v_view_normal;
 out vec4 v_paint;
+out vec4 v_material;
+out vec4 v_detail;
 
 void main() {
     vec4 vp = u_view * vec4(in_pos, 1.0);
     v_view_pos = vp.xyz;
     v_view_normal = mat3(u_view) * in_normal;
     v_paint = in_paint;
+    v_material = in_material;
+    v_detail = in_detail;
     gl_Position = u_proj * vp;
 }
