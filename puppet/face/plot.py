@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -105,7 +106,8 @@ def plot_rig_model(model: FaceModel, path: str | Path, n_components: int = 4, to
         values = [v for _, v in r.top_shapes][::-1]
         a.barh(labels, values, color=["#c44e52" if v > 0 else "#4c72b0" for v in values])
         a.axvline(0, color="0.3", lw=0.8)
-        a.set_title(f"PC{r.index} ({r.variance_ratio * 100:.1f}%)\n{r.reading}", fontsize=9)
+        words = "\n".join(textwrap.wrap(r.reading, 38)) or "-"
+        a.set_title(f"PC{r.index} ({r.variance_ratio * 100:.1f}%)\n{words}", fontsize=9)
         a.set_xlabel("rig weight per +1 sigma", fontsize=8)
         a.tick_params(axis="y", labelsize=8)
     fig.savefig(path, dpi=110)
