@@ -1,0 +1,52 @@
+"""The quick start's window: the real performance on the realistic head, in the real window under Xvfb."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="module")
+def win(xvfb):
+    pygame = pytest.importorskip("pygame")
+    from puppet.live.stage import open_stage
+    from puppet.studio.window import StudioWindow
+
+    ses = open_stage()  # the embedded default
+    ticks = iter(np.arange(0, 10_000, 1 / 60))
+    w = StudioWindow(ses.model, ses.new_face, ses.scores, ses.rate, clock=lambda: float(next(ticks)), vsync=False)
+    w.pg = pygame
+    w.session = ses
+    yield w
+    w.close()
+
+
+def _left_face(img: np.ndarray, win) -> np.ndarray:
+    r = win.layout.left_face
+    x, y, w, h = (int(v) for v in (r.x, r.y, r.w, r.h))
+    return img[y : y + h, x : x + w].astype(int)
+
+
+def test_the_window_opens_on_the_realistic_head_playing_the_real_performance(win):
+    assert win.session.model.has_rig and win.session.rate == pytest.approx(60.0)
+    win.state.toggle_play()
+    first = win.snapshot(dt=1 / 60)
+    face = _left_face(first, win)
+    skin = (face[..., 0] > face[..., 2] + 25) & (face[..., 0] > 120)
+    assert skin.mean() > 0.25  # a lit, skin-coloured face fills much of its half
+    later = [win.snapshot(dt=1 / 60) for _ in range(20)][-1]
+    assert np.abs(_left_face(later, win) - face).mean() > 0.05  # the performance plays: the face moves
+
+
+def test_the_papers_view_is_one_key_away(win):
+    pg = win.pg
+    win.state.playing = False
+    surface = _left_face(win.snapshot(), win)
+    win.pg.event.post(pg.event.Event(pg.KEYDOWN, key=pg.K_w, mod=0, unicode="w", scancode=0))
+    wire = _left_face(win.snapshot(win.pg.event.get()), win)
+    assert win.draw_mode == 1
+    bright = (wire.min(axis=2) > 170).mean()
+    skin = ((wire[..., 0] > wire[..., 2] + 25) & (wire[..., 0] > 120)).mean()
+    assert bright > 0.002 and skin < 0.05  # the 39 markers and their wireframe, no surface
+    assert np.abs(wire - surface).mean() > 5
+    win.draw_mode = 0
