@@ -59,7 +59,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--levels", type=int, default=3)
     ap.add_argument("--size", default="1280x720")
-    ap.add_argument("--model", help="face model .npz (default: fitted from the embedded capture)")
+    ap.add_argument("--capture", help="capture to play (default: the embedded real performance on the head)")
+    ap.add_argument("--model", help="face model .npz (default: fitted from the capture)")
     ap.add_argument("--face", help="the right-hand face .npz, e.g. a mesh face from bench_retarget.py --save")
     args = ap.parse_args()
     xvfb = start_xvfb(args.size)
@@ -70,7 +71,7 @@ def main() -> None:
         from puppet.live.stage import open_stage
         from puppet.studio.window import StudioWindow
 
-        ses = open_stage(model=args.model, face=args.face)
+        ses = open_stage(args.capture, model=args.model, face=args.face)
         size = tuple(int(v) for v in args.size.split("x"))
         win = StudioWindow(
             ses.model, ses.new_face, ses.scores, ses.rate, size=size, levels=args.levels, vsync=False
