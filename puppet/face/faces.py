@@ -27,8 +27,13 @@ def faces_match(a: FaceModel, b: FaceModel) -> bool:
 
 
 def default_new_face(model: FaceModel) -> FaceModel:
-    """The face shown beside ``model`` when none is given: the shipped fox when it fits the model, else a copy
-    of the model itself."""
+    """The face shown beside ``model`` when none is given: for a model of the realistic head, the fox made from
+    it (:func:`puppet.face.rig_fox.make_rig_fox`); else the shipped marker fox when it fits the model, else a
+    copy of the model itself."""
+    if model.has_rig:
+        from puppet.face.rig_fox import make_rig_fox
+
+        return make_rig_fox(model)
     from puppet.resources import FOX_FACE, data_path
 
     fox = data_path(FOX_FACE)

@@ -15,8 +15,9 @@ dots, both expanded by geometry shaders since core profiles have no wide lines),
 and lips painted in a texture over the rest face, and ``markers=True`` overlays the wireframe on the surface.
 
 A rig face (the shipped ICT-FaceKit head, :mod:`puppet.render.rig`) also carries a material per vertex
-(:func:`puppet.render.paint.rig_materials`): the face part samples the painted map (skin, lips, brows), the
-other parts their own albedo, and the shader draws the iris and pupil, the clear cornea and the lash strands as
+(:func:`puppet.render.paint.rig_materials`): the face part samples the painted map (skin, lips, brows), or,
+when the model has its own colours (``FaceModel.albedo``: the fox's fur), its skin wears those; the other parts
+their own albedo, and the shader draws the iris and pupil, the clear cornea and the lash strands as
 patterns. Its triangles are drawn in layers: the opaque ones, then the cornea and the lashes blended over them
 (premultiplied "over", depth writes off); the kit's transparent helper layers are left out.
 
@@ -291,7 +292,8 @@ class FaceRenderer:
         its parts (:meth:`puppet.render.paint.RigMaterials.order`), for any other the painted map alone, every
         triangle plain, opaque and two-sided (a marker face's winding is not known)."""
         mesh = self.mesh
-        self._rig = rig_materials(mesh) if mesh.rig is not None and len(mesh.triangles) else None
+        has_rig = mesh.rig is not None and len(mesh.triangles)
+        self._rig = rig_materials(mesh, self.model.albedo) if has_rig else None
         if self._rig is None:
             n = max(mesh.n_vertices, 1)
             batches = [(0, len(mesh.triangles), False, False, 0)] if len(mesh.triangles) else []

@@ -75,9 +75,12 @@ MATERIALS: dict[str, Material] = {
     "mouth_socket": Material((0.30, 0.11, 0.09), 0.4, occlusion=0.8),
     "eye_socket": Material((0.30, 0.17, 0.15), 0.3),
     "eyelashes": Material((0.06, 0.045, 0.04), 0.2, "lashes", "blend", two_sided=True),
+    "fur": Material((0.80, 0.36, 0.12), 0.35),
     "hidden": Material((0.0, 0.0, 0.0), 0.0, layer="hidden"),
 }
-"""Every material a face is drawn with (skin, lips and brows are painted in the map; the rest are the rig's)."""
+"""Every material a face is drawn with (skin, lips and brows are painted in the map; the rest are the rig's;
+``fur`` is the skin of a face with its own colours, ``FaceModel.albedo``: the albedo is the face's, the sheen
+fur's)."""
 
 RIG_PARTS: dict[str, str | tuple[str, str]] = {
     "face": "skin",
@@ -247,10 +250,12 @@ def _part_material(part: str) -> str | tuple[str, str]:
     return RIG_PARTS.get(base, "skin")
 
 
-def rig_materials(mesh: FaceMesh) -> RigMaterials:
+def rig_materials(mesh: FaceMesh, albedo: np.ndarray | None = None) -> RigMaterials:
     """Each vertex's material from its part (:data:`RIG_PARTS`, :data:`MATERIALS`), with the geometry its
     pattern needs: iris coordinates on both eyeball shells, strand coordinates on the lashes, and the depth
-    into the mouth for the baked occlusion of the teeth, tongue and mouth socket."""
+    into the mouth for the baked occlusion of the teeth, tongue and mouth socket. With ``albedo`` (V, 3) uint8
+    sRGB, the face's own colours (``FaceModel.albedo``), the skin parts wear those as ``fur`` instead of the
+    painted map; the eyes, teeth, mouth and lashes keep their materials."""
     rig = mesh.rig
     if rig is None:
         raise ValueError("rig_materials needs a rig face (metadata['rig'])")
@@ -305,6 +310,10 @@ def rig_materials(mesh: FaceMesh) -> RigMaterials:
                 r = theta / eye.iris_deg
                 detail[shell, 1:3] = np.c_[r * np.cos(azimuth), r * np.sin(azimuth)]
                 detail[shell, 3] = eye.pupil_deg / eye.iris_deg
+            continue
+        if kind == "skin" and albedo is not None:  # the face's own colours, with fur's sheen
+            put(idx, "fur")
+            material[idx, :3] = (np.asarray(albedo, dtype=np.float64)[idx] / 255.0) ** 2.2
             continue
         put(idx, kind)
         if kind == "skin" and part == "face":
