@@ -76,23 +76,28 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         tops = ", ".join(f"{n} {d:.1f} {direction}" for n, d, direction in r.top_markers)
         con.print(f"[bold]PC{r.index}[/] ({r.variance_ratio * 100:.1f}%): {r.reading}")
         con.print(f"    moves most ({cap.units} per sigma): {tops}")
+    from puppet.face.plot import plot_model
+
+    _write_outputs(args, model, result.capture.times, sc, plot_model, con)
+    return 0
+
+
+def _write_outputs(args: argparse.Namespace, model, times: np.ndarray, sc: np.ndarray, plot, con) -> None:
+    """What ``analyze`` writes on request: the model (``-o``), the picture (``--plot``), each frame's
+    coefficients (``--scores``: ``frame,time,pc1,...,pck`` in sigma)."""
     if args.output:
         model.save(args.output)
         con.print(f"model written to {args.output}")
     if args.plot:
-        from puppet.face.plot import plot_model
-
-        plot_model(model, args.plot, n_components=min(4, model.k))
+        plot(model, args.plot, n_components=min(4, model.k))
         con.print(f"plot written to {args.plot}")
     if args.scores:
-        times = result.capture.times
         with open(args.scores, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["frame", "time"] + [f"pc{i + 1}" for i in range(model.k)])
             for f in range(len(sc)):
                 w.writerow([f, f"{times[f]:.6f}"] + [f"{v:.6f}" for v in sc[f]])
         con.print(f"scores written to {args.scores}")
-    return 0
 
 
 def _solve_onto_rig(cap, path: Path, con) -> WeightCapture:
@@ -153,21 +158,9 @@ def _analyze_rig(args: argparse.Namespace, cap: WeightCapture, path: Path, con) 
         tops = ", ".join(f"{n} {v:+.2f}" for n, v in r.top_shapes)
         con.print(f"[bold]PC{r.index}[/] ({r.variance_ratio * 100:.1f}%): {r.reading}", soft_wrap=True)
         con.print(f"    rig weights per sigma: {tops}", markup=False, soft_wrap=True)
-    if args.output:
-        model.save(args.output)
-        con.print(f"model written to {args.output}")
-    if args.plot:
-        from puppet.face.plot import plot_rig_model
+    from puppet.face.plot import plot_rig_model
 
-        plot_rig_model(model, args.plot, n_components=min(4, model.k))
-        con.print(f"plot written to {args.plot}")
-    if args.scores:
-        with open(args.scores, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["frame", "time"] + [f"pc{i + 1}" for i in range(model.k)])
-            for f in range(len(sc)):
-                w.writerow([f, f"{cap.times[f]:.6f}"] + [f"{v:.6f}" for v in sc[f]])
-        con.print(f"scores written to {args.scores}")
+    _write_outputs(args, model, cap.times, sc, plot_rig_model, con)
     return 0
 
 

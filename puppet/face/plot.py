@@ -10,6 +10,20 @@ import numpy as np
 from puppet.face.model import FaceModel
 
 
+def _scree(ax, model: FaceModel):
+    """The variance explained per component and cumulated, on ``ax`` (returned)."""
+    shown = min(model.k, 20)
+    ratio = model.explained_variance_ratio[:shown] * 100
+    ax.bar(np.arange(1, shown + 1), ratio, color="#4c72b0", label="per component")
+    ax.plot(np.arange(1, shown + 1), np.cumsum(ratio), "o-", color="#dd8452", label="cumulative")
+    ax.set_xlabel("component")
+    ax.set_ylabel("variance explained (%)")
+    ax.set_xticks(np.arange(1, shown + 1))
+    ax.set_ylim(0, 105)
+    ax.legend(loc="center right")
+    return ax
+
+
 def plot_model(model: FaceModel, path: str | Path, n_components: int = 4) -> Path:
     """Write a PNG: the variance explained per component, then for each of the leading ``n_components`` the mean
     face from the front and the side, with arrows showing the motion of +1 sigma (magnified to be seen)."""
@@ -27,16 +41,7 @@ def plot_model(model: FaceModel, path: str | Path, n_components: int = 4) -> Pat
     ]
     fig = plt.figure(figsize=(4.0 * max(n, 2), 8.6), constrained_layout=True)
     grid = fig.add_gridspec(3, max(n, 2), height_ratios=[1.0, 1.35, 1.35])
-    ax = fig.add_subplot(grid[0, :])
-    shown = min(model.k, 20)
-    ratio = model.explained_variance_ratio[:shown] * 100
-    ax.bar(np.arange(1, shown + 1), ratio, color="#4c72b0", label="per component")
-    ax.plot(np.arange(1, shown + 1), np.cumsum(ratio), "o-", color="#dd8452", label="cumulative")
-    ax.set_xlabel("component")
-    ax.set_ylabel("variance explained (%)")
-    ax.set_xticks(np.arange(1, shown + 1))
-    ax.set_ylim(0, 105)
-    ax.legend(loc="center right")
+    ax = _scree(fig.add_subplot(grid[0, :]), model)
     ax.set_title(f"{model.metadata.get('source') or 'face model'}: {model.k} components")
     try:
         from puppet.face.fit import describe
@@ -89,16 +94,7 @@ def plot_rig_model(model: FaceModel, path: str | Path, n_components: int = 4, to
     readings = describe_rig(model, n, top=top)
     fig = plt.figure(figsize=(4.0 * max(n, 2), 7.0), constrained_layout=True)
     grid = fig.add_gridspec(2, max(n, 2), height_ratios=[1.0, 1.6])
-    ax = fig.add_subplot(grid[0, :])
-    shown = min(model.k, 20)
-    ratio = model.explained_variance_ratio[:shown] * 100
-    ax.bar(np.arange(1, shown + 1), ratio, color="#4c72b0", label="per component")
-    ax.plot(np.arange(1, shown + 1), np.cumsum(ratio), "o-", color="#dd8452", label="cumulative")
-    ax.set_xlabel("component")
-    ax.set_ylabel("variance explained (%)")
-    ax.set_xticks(np.arange(1, shown + 1))
-    ax.set_ylim(0, 105)
-    ax.legend(loc="center right")
+    ax = _scree(fig.add_subplot(grid[0, :]), model)
     ax.set_title(f"{model.metadata.get('source') or 'rig model'}: {model.k} components of the head's geometry")
     for i, r in enumerate(readings):
         a = fig.add_subplot(grid[1, i])
