@@ -107,17 +107,18 @@ def cmd_perform(args: argparse.Namespace) -> int:
 
     from puppet.studio.window import StudioWindow
 
+    what = args.capture or args.model or "the embedded performance on the realistic head"
+    console().print(f"opening {what}: fitting the face model and building the faces ...", style="dim")
+    ses = stage_from(args)
+    _offer_recovery(args.library)
+    rig = rig_from(args, ses.model)  # the devices and mapping are checked before the display, so both get said
     if (
         not os.environ.get("DISPLAY")
         and not os.environ.get("WAYLAND_DISPLAY")
         and sys.platform.startswith("linux")
     ):
+        rig.close()
         raise UsageError("no display: run with --headless --seconds S -o FILE.mp4, or start an X server (Xvfb)")
-    what = args.capture or args.model or "the embedded performance on the realistic head"
-    console().print(f"opening {what}: fitting the face model and building the faces ...", style="dim")
-    ses = stage_from(args)
-    _offer_recovery(args.library)
-    rig = rig_from(args, ses.model)
     try:
         win = StudioWindow(
             ses.model, ses.new_face, ses.scores, ses.rate, size=args.size, levels=args.levels,
