@@ -58,9 +58,9 @@ def test_render_mp4_has_the_right_frames_and_duration(egl, tmp_path):
 def test_perform_headless_renders_the_default_capture(egl, tmp_path):
     """The quick start without a display: the real performance on the realistic head, as a video."""
     out = tmp_path / "perf.mp4"
-    run("perform", "--headless", "--seconds", "0.5", "--fps", "30", "-o", str(out), "--size", "320x240")
+    run("perform", "--headless", "--seconds", "1", "--fps", "30", "-o", str(out), "--size", "320x240")
     frames, _ = imageio_ffmpeg.count_frames_and_secs(str(out))
-    assert frames == 15
+    assert frames == 30
     reader = imageio_ffmpeg.read_frames(str(out))
     meta = next(reader)
     assert meta["size"] == (320, 240)
