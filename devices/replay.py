@@ -15,24 +15,21 @@ from pathlib import Path
 
 from devices.base import Device, DeviceError, DeviceInfo, DeviceSpec
 from devices.events import Clock, ControlEvent, EventQueue
+from puppet.errors import read_user_text
 
 
 def read_log(path: str | Path) -> list[ControlEvent]:
     """Every event of a JSON-lines log, in file order; a bad line is a DeviceError naming file and line."""
     path = Path(path)
     events = []
-    if not path.is_file():
-        raise DeviceError(f"{path}: no such event log")
-    with open(path, encoding="utf-8") as fh:
-        for n, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            try:
-                events.append(ControlEvent.from_json(json.loads(line)))
-            except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-                raise DeviceError(
-                    f"{path}:{n}: not an event record ({exc}); each line is one JSON event"
-                ) from None
+    text = read_user_text(path, "event log", missing="no such event log", kind=DeviceError)
+    for n, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            events.append(ControlEvent.from_json(json.loads(line)))
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+            raise DeviceError(f"{path}:{n}: not an event record ({exc}); each line is one JSON event") from None
     return events
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from devices.base import Device, DeviceError, DeviceInfo, DeviceSpec
 from devices.events import Clock, ControlEvent, EventQueue
+from puppet.errors import read_user_text
 from puppet.resources import resolve, shipped_names
 
 SCRIPT_VERSION = 1
@@ -113,11 +114,11 @@ def _noise_table(seed: int, cutoff: float) -> np.ndarray:
 def load_script(path: str | Path) -> Script:
     """Read and validate a simulation script; errors name the file, the key and a fix."""
     path = Path(path)
+    known = ", ".join(shipped_names("script"))
+    missing = f"no such simulation script; give a path or a shipped one ({known})"
+    text = read_user_text(path, "simulation script", missing=missing, kind=DeviceError)
     try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        known = ", ".join(shipped_names("script"))
-        raise DeviceError(f"{path}: no such simulation script; give a path or a shipped one ({known})") from None
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DeviceError(f"{path}: not valid TOML: {exc}") from None
 

@@ -7,6 +7,10 @@ prints or exits. Subclasses keep their old bases (``ValueError`` for bad data), 
 
 from __future__ import annotations
 
+import stat
+from collections.abc import Callable
+from pathlib import Path
+
 
 class FacepuppetError(Exception):
     """A failure the user can mend. ``str()`` is the whole one-line message: ``file:line: message; fix``.
@@ -39,3 +43,45 @@ class FacepuppetError(Exception):
 
 class UsageError(FacepuppetError, ValueError):
     """An option or a combination of options that cannot work (what was asked and what to ask instead)."""
+
+
+def read_user_text(
+    path: str | Path,
+    what: str,
+    error: Callable[[str, int | None], Exception] | None = None,
+    missing: str | None = None,
+    kind: type[FacepuppetError] | None = None,
+) -> str:
+    """The whole UTF-8 text of a file a user named (a byte order mark dropped), or the one-line error that says
+    why it cannot be read: missing, a directory, not a regular file (a pipe or a device, which could hang or
+    never end), unreadable, or not UTF-8 (with the line of the first bad byte).
+
+    ``what`` names the kind of file in messages (``"mapping"``); the error is ``kind(message, file=, line=)``
+    (default :class:`FacepuppetError`), or ``error(message, line)`` for an error class with its own signature;
+    ``missing`` replaces "no such <what> file".
+    """
+    p = Path(path)
+
+    def fail(message: str, line: int | None = None) -> Exception:
+        if error is not None:
+            return error(message, line)
+        return (kind or FacepuppetError)(message, file=p, line=line)
+
+    try:
+        mode = p.stat().st_mode
+    except FileNotFoundError:
+        raise fail(missing or f"no such {what} file") from None
+    except OSError as exc:
+        raise fail(f"cannot read: {exc.strerror or exc}") from None
+    if stat.S_ISDIR(mode):
+        raise fail(f"is a directory, not a {what} file")
+    if not stat.S_ISREG(mode):
+        raise fail("is not a regular file (a pipe or a device?)")
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise fail(f"cannot read: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise fail("not a text file (invalid UTF-8)", data[: exc.start].count(b"\n") + 1) from None

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import os
 import pkgutil
 
 import pytest
@@ -58,9 +59,20 @@ def test_the_message_carries_file_line_and_fix():
         (["render", "-o", "{tmp}/x.png", "--face", "nosuch"], "no such face file"),
         (["analyze", "{tmp}/nosuch.trc"], "no such file"),
         (["export", "{tmp}/nosuch.take", "--to", "{tmp}/x.csv"], "no such take"),
+        (["record", "--device", "sim://sim_demo", "--mapping", "{tmp}/bytes.toml", "--seconds", "1"], "UTF-8"),
+        (["record", "--device", "sim://sim_demo", "--mapping", "{tmp}", "--seconds", "1"], "is a directory"),
+        (["record", "--device", "sim://sim_demo", "--mapping", "{tmp}/fifo.toml", "--seconds", "1"], "regular"),
+        (["record", "--device", "sim://{tmp}/bytes.toml", "--seconds", "1"], "bytes.toml:2: not a text file"),
+        (
+            ["record", "--device", "replay://{tmp}/bytes.toml", "--mapping", "sim_default", "--seconds", "1"],
+            "bytes.toml:2: not a text file",
+        ),
+        (["analyze", "{tmp}/bytes.toml", "--format", "trc"], "bytes.toml:2: not a text file"),
     ],
 )
 def test_the_cli_turns_every_error_into_one_line_and_exit_2(argv, says, tmp_path, capsys):
+    (tmp_path / "bytes.toml").write_bytes(b"version = 1\n\xff\xfe")
+    os.mkfifo(tmp_path / "fifo.toml")  # a pipe nobody writes to: reading it would hang
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err

@@ -67,12 +67,13 @@ def entry_text(found: Learned, target: str, device: str | None = None) -> str:
 
 def append_entry(path: str | Path, found: Learned, target: str, device: str | None = None) -> str:
     """Add the learned entry to a mapping file (created with a version line if new), validating the result."""
+    from puppet.errors import UsageError, read_user_text
     from puppet.live.mapping import parse_mapping
 
     path = Path(path)
-    text = path.read_text(encoding="utf-8") if path.is_file() else 'version = 1\nname = "learned"\n'
+    text = read_user_text(path, "mapping") if path.exists() else 'version = 1\nname = "learned"\n'
     if target.startswith("pose:") and "[poses]" not in text:
-        raise ValueError(f"{path}: {target} needs a [poses] table defining {target[5:]}; add it first")
+        raise UsageError(f"{path}: {target} needs a [poses] table defining {target[5:]}; add it first")
     entry = entry_text(found, target, device)
     new = text.rstrip("\n") + "\n\n" + entry
     parse_mapping(new, str(path))  # refuse to write a file that would not load

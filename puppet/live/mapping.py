@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from puppet.errors import FacepuppetError
+from puppet.errors import FacepuppetError, read_user_text
 from puppet.resources import shipped_names
 
 MAPPING_VERSION = 1
@@ -150,15 +150,8 @@ def _key_line(lines: list[str], start: int, end: int, key: str) -> int | None:
 def load_mapping(path: str | Path, k: int | None = None) -> Mapping:
     """Read and validate a mapping file (TOML); ``k``, when given, checks component targets against the face."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MappingError(
-            str(path),
-            "file",
-            "no such mapping file",
-            f"give a path, or a shipped mapping: {', '.join(shipped_names('mapping'))}",
-        ) from None
+    fix = f"give a mapping file (TOML), or a shipped mapping: {', '.join(shipped_names('mapping'))}"
+    text = read_user_text(path, "mapping", lambda msg, line: MappingError(str(path), "file", msg, fix, line))
     return parse_mapping(text, str(path), k)
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from puppet.capture.capture import Capture, CaptureError
+from puppet.errors import read_user_text
 
 # Layout, every header optional and allowed anywhere (missing values are written ``nan``):
 #
@@ -27,19 +28,7 @@ DEFAULT_RATE = 15.0
 
 def read_text(path: str | Path) -> str:
     """The whole text of a capture file (UTF-8, any byte order mark dropped); CaptureError naming it if absent."""
-    try:
-        data = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise CaptureError(path, "no such file") from None
-    except IsADirectoryError:
-        raise CaptureError(path, "is a directory, not a capture file") from None
-    except OSError as exc:
-        raise CaptureError(path, f"cannot read: {exc.strerror or exc}") from None
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = data[: exc.start].count(b"\n") + 1
-        raise CaptureError(path, "not a text file (invalid UTF-8)", line) from None
+    return read_user_text(path, "capture", lambda msg, line: CaptureError(path, msg, line), missing="no such file")
 
 
 def parse_floats(tokens: Sequence[str], path: str | Path, line: int, first_column: int = 1) -> list[float]:
