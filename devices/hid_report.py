@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from devices.base import ProfileError
+from puppet.errors import read_user_text
 
 KINDS = ("axis", "trigger", "fader", "flex", "button", "hat")
 """Field kinds: ``axis`` -> -1..1; ``trigger``, ``fader``, ``flex`` -> 0..1; ``button`` -> 0/1; ``hat`` -> x/y."""
@@ -374,11 +375,9 @@ def parse_profile(data: dict[str, Any], file: str = "<profile>") -> HidProfile:
 def load_profile(path: str | Path) -> HidProfile:
     """Read one TOML profile; a syntax or layout error is a ProfileError naming the file."""
     path = Path(path)
+    text = read_user_text(path, "HID profile", missing="cannot read the profile: no such file", kind=ProfileError)
     try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise ProfileError(f"{path.name}: cannot read the profile: {exc.strerror or exc}") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"{path.name}: not valid TOML: {exc}") from None
     return parse_profile(data, path.name)

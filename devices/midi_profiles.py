@@ -35,6 +35,7 @@ from pathlib import Path
 
 from devices.base import ProfileError
 from devices.events import STATUS
+from puppet.errors import read_user_text
 
 PROFILE_DIR = Path(str(files("devices").joinpath("profiles", "midi")))
 """Where the shipped profiles are; ``profile=ID`` names a file here by its stem."""
@@ -306,11 +307,9 @@ def load_profile_file(path: str | Path) -> MidiProfile:
 
 @lru_cache(maxsize=64)
 def _load_cached(path: str, mtime_ns: int) -> MidiProfile:
+    text = read_user_text(path, "MIDI profile", kind=ProfileError)
     try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise _fail(path, "", f"cannot be read ({exc.strerror or exc})", "check the path") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise _fail(path, "", f"is not valid TOML ({exc})", "fix the syntax there") from None
     return parse_profile(data, path)
