@@ -9,7 +9,6 @@ which.
 from __future__ import annotations
 
 import csv
-import io
 import re
 from pathlib import Path
 
@@ -19,11 +18,11 @@ from puppet.capture.capture import Capture, CaptureError
 from puppet.capture.formats import livelinkface, openface
 from puppet.capture.formats.text import (
     DEFAULT_RATE,
+    CsvTable,
     format_float,
     make_capture,
     parse_floats,
     rate_from_times,
-    read_text,
 )
 from puppet.capture.weights import WeightCapture
 
@@ -108,49 +107,26 @@ def read(path: str | Path, dialect: str | None = None) -> Capture | WeightCaptur
     ``dialect`` (``"named"``, ``"landmarks"``, ``"openface"`` or ``"livelinkface"``) insists on one and fails on
     any other. A Live Link Face or ARKit weight CSV reads as a :class:`WeightCapture`.
     """
-    text = read_text(path)
-    reader = csv.reader(io.StringIO(text, newline=""), skipinitialspace=True)
-    try:
-        header = next(reader, None)
-    except csv.Error as exc:
-        raise CaptureError(path, f"bad CSV: {exc}", reader.line_num) from None
-    if header is None or not any(c.strip() for c in header):
-        raise CaptureError(path, "empty file: no CSV header", 1)
-    cells = [c.strip() for c in header]
-    while cells and not cells[-1]:
-        cells.pop()
+    table = CsvTable(path)
+    cells = table.cells
     if openface.is_openface_header(cells):
         if dialect not in (None, "openface"):
             raise CaptureError(path, f"this is an OpenFace CSV, not a {dialect} CSV", 1)
-        return openface.read(path)
+        return openface.read(path, table)
     if dialect == "openface":
         raise CaptureError(path, "not an OpenFace CSV (no frame, timestamp, success and X_0.. columns)", 1)
     if livelinkface.is_arkit_header(cells):
         if dialect not in (None, "livelinkface"):
             raise CaptureError(path, f"this is a Live Link Face (ARKit weight) CSV, not a {dialect} CSV", 1)
-        return livelinkface.read(path)
+        return livelinkface.read(path, table=table)
     if dialect == "livelinkface":
-        return livelinkface.read(path)  # names what the header lacks
+        return livelinkface.read(path, table=table)  # names what the header lacks
     layout = _sniff(path, cells)
     if dialect is not None and layout.dialect != dialect:
         raise CaptureError(path, f"this is a {layout.dialect} CSV, not a {dialect} CSV", 1)
 
     width = layout.width
-    rows: list[list[float]] = []
-    try:
-        for fields in reader:
-            line = reader.line_num
-            if not fields or not any(f.strip() for f in fields):
-                continue
-            if len(fields) > width:
-                if any(f.strip() for f in fields[width:]):
-                    raise CaptureError(path, f"expected {width} fields, got {len(fields)}", line)
-                del fields[width:]
-            elif len(fields) < width:
-                raise CaptureError(path, f"expected {width} fields, got {len(fields)}", line)
-            rows.append(parse_floats(fields, path, line))
-    except csv.Error as exc:
-        raise CaptureError(path, f"bad CSV: {exc}", reader.line_num) from None
+    rows = [parse_floats(fields, path, line) for line, fields in table.rows(width)]
     if not rows:
         raise CaptureError(path, "no frames")
     body = np.array(rows, dtype=np.float64)

@@ -9,7 +9,6 @@ perhaps after ``frame``/``time`` columns.
 from __future__ import annotations
 
 import csv
-import io
 import math
 import re
 from pathlib import Path
@@ -18,7 +17,7 @@ import numpy as np
 
 from puppet.capture.arkit import ARKIT_NAMES, arkit_from_rig, canonical, rig_targets
 from puppet.capture.capture import CaptureError
-from puppet.capture.formats.text import parse_floats, rate_from_times, read_text
+from puppet.capture.formats.text import CsvTable, parse_floats, rate_from_times
 from puppet.capture.weights import WeightCapture
 
 # Timecodes. FF is the frame within the second on the timecode's own frame base (Live Link Face: 60, whatever
@@ -169,24 +168,15 @@ def _finite(a: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(a), a, np.nan)
 
 
-def read(path: str | Path, rate: float | None = None) -> WeightCapture:
-    """Read a Live Link Face CSV or a plain ARKit weight CSV into a WeightCapture.
+def read(path: str | Path, rate: float | None = None, table: CsvTable | None = None) -> WeightCapture:
+    """Read a Live Link Face CSV or a plain ARKit weight CSV into a WeightCapture (``table``: the file already
+    opened by the CSV sniffer).
 
     ``rate`` is the frame rate for a file with neither timecodes nor a time column (default 60 fps). Weights keep
     the file's column names and order; NaN, inf and empty fields read as NaN (missing).
     """
-    text = read_text(path)
-    reader = csv.reader(io.StringIO(text, newline=""), skipinitialspace=True)
-    try:
-        header = next(reader, None)
-    except csv.Error as exc:
-        raise CaptureError(path, f"bad CSV: {exc}", reader.line_num) from None
-    if header is None or not any(c.strip() for c in header):
-        raise CaptureError(path, "empty file: no CSV header", 1)
-    cells = [c.strip() for c in header]
-    while cells and not cells[-1]:
-        cells.pop()
-    layout = _Header(path, cells)
+    table = table or CsvTable(path)
+    layout = _Header(path, table.cells)
     width = layout.width
     numeric = [j for j in range(width) if j != layout.timecode]
     tc_col = layout.timecode
@@ -195,27 +185,17 @@ def read(path: str | Path, rate: float | None = None) -> WeightCapture:
     seconds: list[int] = []
     frames: list[float] = []
     first_timecode: str | None = None
-    try:
-        for fields in reader:
-            line = reader.line_num
-            if not fields or not any(f.strip() for f in fields):
-                continue
-            if len(fields) > width and not any(f.strip() for f in fields[width:]):
-                del fields[width:]
-            if len(fields) != width:
-                raise CaptureError(path, f"expected {width} fields, got {len(fields)}", line)
-            if tc_col is not None:
-                s, f = _parse_timecode(path, fields[tc_col], line, tc_col + 1)
-                seconds.append(s)
-                frames.append(f)
-                if first_timecode is None:
-                    first_timecode = fields[tc_col].strip()
-            try:
-                rows.append([float(fields[j]) for j in numeric])
-            except ValueError:  # empty fields are NaN; anything else names its column
-                rows.append([parse_floats([fields[j]], path, line, first_column=j + 1)[0] for j in numeric])
-    except csv.Error as exc:
-        raise CaptureError(path, f"bad CSV: {exc}", reader.line_num) from None
+    for line, fields in table.rows(width):
+        if tc_col is not None:
+            s, f = _parse_timecode(path, fields[tc_col], line, tc_col + 1)
+            seconds.append(s)
+            frames.append(f)
+            if first_timecode is None:
+                first_timecode = fields[tc_col].strip()
+        try:
+            rows.append([float(fields[j]) for j in numeric])
+        except ValueError:  # empty fields are NaN; anything else names its column
+            rows.append([parse_floats([fields[j]], path, line, first_column=j + 1)[0] for j in numeric])
     if not rows:
         raise CaptureError(path, "no frames")
 

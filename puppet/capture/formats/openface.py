@@ -5,8 +5,6 @@ OpenFace tracks a face in ordinary video, so its output lets a performer drive t
 
 from __future__ import annotations
 
-import csv
-import io
 from pathlib import Path
 
 import numpy as np
@@ -14,11 +12,11 @@ import numpy as np
 from puppet.capture.capture import Capture, CaptureError
 from puppet.capture.formats.text import (
     DEFAULT_RATE,
+    CsvTable,
     format_float,
     make_capture,
     parse_floats,
     rate_from_times,
-    read_text,
 )
 
 # Only the 3D landmark columns are used; frames where tracking failed (``success`` 0) become NaN. Markers are
@@ -35,19 +33,11 @@ def is_openface_header(cells: list[str]) -> bool:
     return all(k in present for k in _REQUIRED)
 
 
-def read(path: str | Path) -> Capture:
-    """Read an OpenFace CSV's 3D landmarks into a Capture (mm; failed frames NaN; extra faces dropped)."""
-    text = read_text(path)
-    reader = csv.reader(io.StringIO(text, newline=""), skipinitialspace=True)
-    try:
-        header = next(reader, None)
-    except csv.Error as exc:
-        raise CaptureError(path, f"bad CSV: {exc}", reader.line_num) from None
-    if header is None:
-        raise CaptureError(path, "empty file: no CSV header", 1)
-    cells = [c.strip() for c in header]
-    while cells and not cells[-1]:
-        cells.pop()
+def read(path: str | Path, table: CsvTable | None = None) -> Capture:
+    """Read an OpenFace CSV's 3D landmarks into a Capture (mm; failed frames NaN; extra faces dropped); ``table``
+    is the file already opened by the CSV sniffer."""
+    table = table or CsvTable(path)
+    cells = table.cells
     if not is_openface_header(cells):
         raise CaptureError(path, "not an OpenFace CSV (needs frame, timestamp, confidence, success, X_0..Z_67)", 1)
     index = {c: i for i, c in enumerate(cells)}
@@ -62,19 +52,7 @@ def read(path: str | Path) -> Capture:
     wanted += coord_cols
     width = len(cells)
 
-    rows: list[list[float]] = []
-    try:
-        for fields in reader:
-            line = reader.line_num
-            if not fields or not any(f.strip() for f in fields):
-                continue
-            if len(fields) > width and not any(f.strip() for f in fields[width:]):
-                del fields[width:]
-            if len(fields) != width:
-                raise CaptureError(path, f"expected {width} fields, got {len(fields)}", line)
-            rows.append(parse_floats([fields[j] for j in wanted], path, line))
-    except csv.Error as exc:
-        raise CaptureError(path, f"bad CSV: {exc}", reader.line_num) from None
+    rows = [parse_floats([fields[j] for j in wanted], path, line) for line, fields in table.rows(width)]
     if not rows:
         raise CaptureError(path, "no frames")
 

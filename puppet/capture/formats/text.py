@@ -6,7 +6,9 @@ Without a ``# names:`` header markers are named M1..Mm, and without ``# rate:`` 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import csv
+import io
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -179,3 +181,39 @@ def write(capture: Capture, path: str | Path) -> None:
     ]
     lines.extend(" ".join(map(repr, row)) for row in capture.flat().tolist())
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+class CsvTable:
+    """A CSV capture's header and rows, read once: ``cells`` the header (stripped, trailing empty cells dropped),
+    :meth:`rows` the data rows. The sniffing reader hands the same table on to the dialect's reader, so a file
+    is read once whichever dialect it is."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = path
+        self._reader = csv.reader(io.StringIO(read_text(path), newline=""), skipinitialspace=True)
+        try:
+            header = next(self._reader, None)
+        except csv.Error as exc:
+            raise CaptureError(path, f"bad CSV: {exc}", self._reader.line_num) from None
+        if header is None or not any(c.strip() for c in header):
+            raise CaptureError(path, "empty file: no CSV header", 1)
+        cells = [c.strip() for c in header]
+        while cells and not cells[-1]:
+            cells.pop()
+        self.cells = cells
+
+    def rows(self, width: int) -> Iterator[tuple[int, list[str]]]:
+        """Each non-blank data row with its line number, exactly ``width`` fields (empty fields past the end are
+        dropped); a row of another width or a CSV syntax error is a CaptureError naming the line."""
+        reader = self._reader
+        try:
+            for fields in reader:
+                if not fields or not any(f.strip() for f in fields):
+                    continue
+                if len(fields) > width and not any(f.strip() for f in fields[width:]):
+                    del fields[width:]
+                if len(fields) != width:
+                    raise CaptureError(self.path, f"expected {width} fields, got {len(fields)}", reader.line_num)
+                yield reader.line_num, fields
+        except csv.Error as exc:
+            raise CaptureError(self.path, f"bad CSV: {exc}", reader.line_num) from None
