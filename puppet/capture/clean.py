@@ -228,6 +228,23 @@ def kabsch(P: np.ndarray, Q: np.ndarray, w: np.ndarray | None = None) -> tuple[n
     return R, t
 
 
+def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """The similarity ``dst ~ s R src + t`` between corresponding (M, 3) point sets (Umeyama, least squares, no
+    reflection); returns ``(s, R, t)``. A ValueError when the source points all coincide."""
+    src, dst = np.asarray(src, dtype=np.float64), np.asarray(dst, dtype=np.float64)
+    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
+    xs, xd = src - mu_s, dst - mu_d
+    u, sv, vt = np.linalg.svd(xd.T @ xs)
+    e = np.eye(3)
+    e[2, 2] = np.sign(np.linalg.det(u @ vt)) or 1.0
+    rot = u @ e @ vt
+    var = float(np.sum(xs * xs))
+    if var <= 0:
+        raise ValueError("the points to align all coincide")
+    scale = float(np.sum(sv * np.diag(e))) / var
+    return scale, rot, mu_d - scale * rot @ mu_s
+
+
 def rigid_indices(names: Sequence[str], rigid: Sequence[str] | None = None) -> list[int]:
     """Indices of the markers that move with the skull: those named in ``rigid``, else the default layout's
     rigid markers present in ``names``; empty when none match (stabilise then uses every marker)."""

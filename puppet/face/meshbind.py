@@ -22,6 +22,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from puppet.capture.clean import umeyama
 from puppet.face.model import FaceModel, ModelError
 
 RIGID_FROM = 20.0
@@ -61,6 +62,18 @@ def load_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
 
 
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unit per-vertex normals, the area-weighted mean of the incident face normals (zero where none)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    out = np.zeros_like(v)
+    for j in range(3):
+        np.add.at(out, t[:, j], fn)
+    norm = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.divide(out, norm, out=np.zeros_like(out), where=norm > 0)
+
+
 def largest_component(n_vertices: int, faces: np.ndarray) -> np.ndarray:
     """Indices of the vertices of the largest connected piece of the mesh (the skin of a head that also
     carries eyeballs, teeth and a mouth cavity)."""
@@ -88,17 +101,10 @@ def similarity_from_pairs(
         raise KeyError(f"unknown landmark markers: {', '.join(unknown)}")
     src = np.array([np.asarray(p, dtype=np.float64) for p in pairs.values()])
     dst = np.asarray(markers_neutral, dtype=np.float64)[[where[n] for n in pairs]]
-    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
-    xs, xd = src - mu_s, dst - mu_d
-    u, sv, vt = np.linalg.svd(xd.T @ xs)
-    e = np.eye(3)
-    e[2, 2] = np.sign(np.linalg.det(u @ vt)) or 1.0
-    rot = u @ e @ vt
-    var = float(np.sum(xs * xs))
-    if var <= 0:
-        raise ValueError("landmark points on the mesh all coincide")
-    scale = float(np.sum(sv * np.diag(e))) / var
-    return scale, rot, mu_d - scale * rot @ mu_s
+    try:
+        return umeyama(src, dst)
+    except ValueError:
+        raise ValueError("landmark points on the mesh all coincide") from None
 
 
 @dataclass(eq=False)

@@ -30,8 +30,10 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
+from puppet.capture.clean import umeyama
 from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout
 from puppet.errors import FacepuppetError
+from puppet.face.meshbind import vertex_normals
 from puppet.resources import data_path
 
 RIG_FILE = "ict_head.npz"
@@ -293,35 +295,12 @@ _MIDLINE_TOL = 1e-3
 """|x| (rig units) under which a vertex counts as on the symmetry plane."""
 
 
-def _umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """The similarity ``dst ~ s R src + t`` (least squares, no reflection)."""
-    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
-    xs, xd = src - mu_s, dst - mu_d
-    u, sv, vt = np.linalg.svd(xd.T @ xs)
-    e = np.eye(3)
-    e[2, 2] = np.sign(np.linalg.det(u @ vt)) or 1.0
-    rot = u @ e @ vt
-    scale = float(np.sum(sv * np.diag(e)) / np.sum(xs * xs))
-    return scale, rot, mu_d - scale * rot @ mu_s
-
-
 def _edge_graph(points: np.ndarray, triangles: np.ndarray, n: int) -> coo_matrix:
     """The mesh's edges as a symmetric sparse graph weighted by edge length."""
     a = triangles[:, [0, 1, 2]].ravel()
     b = triangles[:, [1, 2, 0]].ravel()
     length = np.linalg.norm(points[a] - points[b], axis=1)
     return coo_matrix((np.r_[length, length], (np.r_[a, b], np.r_[b, a])), shape=(n, n)).tocsr()
-
-
-def _vertex_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals (zero for a vertex in no triangle)."""
-    fn = np.cross(
-        points[triangles[:, 1]] - points[triangles[:, 0]], points[triangles[:, 2]] - points[triangles[:, 0]]
-    )
-    vn = np.zeros_like(points)
-    for k in range(3):
-        np.add.at(vn, triangles[:, k], fn)
-    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
 
 
 def _surface_path(graph, stops: list[int]) -> np.ndarray:
@@ -412,14 +391,14 @@ def derive_layout_correspondence(rig: FaceRig, layout: FaceLayout = DEFAULT_LAYO
             dst.append(lmp[eye].mean(axis=0))
     if len(src) < 4:
         raise RigError("the layout shares too few anchor markers with the rig to be aligned onto it")
-    scale, rot, shift = _umeyama(np.array(src), np.array(dst))
+    scale, rot, shift = umeyama(np.array(src), np.array(dst))
     aligned = layout.neutral @ rot.T * scale + shift
 
     # contours run over the forward-facing skin only: the face part also holds the lids' and lips' inner sides
     face_set = np.zeros(rig.n_vertices, dtype=bool)
     face_set[face] = True
     tris = rig.triangles[face_set[rig.triangles].all(axis=1)]
-    skin = face_set & (_vertex_normals(pts, tris)[:, 2] > 0.0)
+    skin = face_set & (vertex_normals(pts, tris)[:, 2] > 0.0)
     skin[lm] = True
     graph = _edge_graph(pts, tris[skin[tris].all(axis=1)], rig.n_vertices)
     contours = {

@@ -22,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout, layout_from_json
+from puppet.face.meshbind import vertex_normals
 from puppet.face.model import FaceModel
 from puppet.render.rig import RigData, face_box, load_rig
 
@@ -235,18 +236,6 @@ def subdivision_matrix(
 
 
 # ---------------------------------------------------------------------------------------------------- geometry
-def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Unit per-vertex normals, the area-weighted mean of the incident face normals (zero where none)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
-    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
-    out = np.zeros_like(v)
-    for j in range(3):
-        np.add.at(out, t[:, j], fn)
-    norm = np.linalg.norm(out, axis=1, keepdims=True)
-    return np.divide(out, norm, out=np.zeros_like(out), where=norm > 0)
-
-
 def tangent_operators(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     """Linear operators ``(G_u, G_v)`` (V, V): the tangents ``G_u P`` and ``G_v P`` of any deformed mesh P.
 

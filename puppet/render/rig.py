@@ -18,7 +18,6 @@ No OpenGL here; :mod:`puppet.render.paint` turns the parts into materials and :m
 from __future__ import annotations
 
 import functools
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -57,18 +56,20 @@ class RigData:
 
 @functools.lru_cache(maxsize=4)
 def load_rig(name: str = "ict_head") -> RigData:
-    """The shipped rig ``data/<name>.npz`` (cached: every face of the same rig shares it)."""
+    """The renderer's view of the shipped rig ``data/<name>.npz`` (cached; every face of the same rig shares it),
+    taken from the one loaded :class:`~puppet.face.rig.FaceRig`, so the file is read once."""
+    from puppet.face.rig import FaceRig
+    from puppet.face.rig import load_rig as load_face_rig
     from puppet.resources import data_path
 
-    with np.load(data_path(f"{name}.npz"), allow_pickle=False) as data:
-        parts = {str(k): (int(v[0]), int(v[1])) for k, v in json.loads(str(data["parts"])).items()}
-        return RigData(
-            name=name,
-            n_vertices=int(data["neutral"].shape[0]),
-            triangles=np.asarray(data["triangles"], dtype=np.int64).reshape(-1, 3),
-            parts=parts,
-            landmarks=np.asarray(data["landmark_vertices"], dtype=np.int64),
-        )
+    rig = load_face_rig() if name == "ict_head" else FaceRig.load(data_path(f"{name}.npz"))
+    return RigData(
+        name=name,
+        n_vertices=int(rig.n_vertices),
+        triangles=np.asarray(rig.triangles, dtype=np.int64).reshape(-1, 3),
+        parts={str(k): (int(v[0]), int(v[1])) for k, v in rig.parts.items()},
+        landmarks=np.asarray(rig.landmark_vertices, dtype=np.int64),
+    )
 
 
 def rig_info(model: FaceModel) -> dict | None:
