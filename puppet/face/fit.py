@@ -194,6 +194,7 @@ def fit_rig_space(
     k: int | None = None,
     variance: float = 0.99,
     metadata: dict | None = None,
+    gram: np.ndarray | None = None,
 ) -> FaceModel:
     """The paper's PCA of a rig performance's geometry, fitted exactly without forming the geometry.
 
@@ -215,7 +216,7 @@ def fit_rig_space(
     if np.ptp(W, axis=0).max() < 1e-9:
         raise ModelError("nothing moves: every frame of the performance has the same rig weights")
     B = np.asarray(deltas, dtype=np.float64).reshape(r, -1)
-    G = B @ B.T
+    G = B @ B.T if gram is None else np.array(gram, dtype=np.float64)  # ``gram``: the rig's own, worked out once
     G += np.eye(r) * (1e-12 * max(float(np.trace(G)), 1e-300))  # shapes that never move anything stay solvable
     L = np.linalg.cholesky(G)
     w_mean = W.mean(axis=0)
@@ -248,15 +249,17 @@ def fit_rig_space(
     return FaceModel(mean, comps, std, var[:k] / total, meta, rig_mean=w_mean, rig_components=A * std[:, None])
 
 
-def rig_scores(model: FaceModel, weights: np.ndarray, deltas: np.ndarray) -> np.ndarray:
+def rig_scores(
+    model: FaceModel, weights: np.ndarray, deltas: np.ndarray, gram: np.ndarray | None = None
+) -> np.ndarray:
     """Each frame's coefficients in sigma for rig weights (N, R): the projection of its geometry onto the
     components, worked out in rig space (``(w - rig_mean) B B^T a_i / s_i``)."""
     W = np.asarray(weights, dtype=np.float64)
-    r = W.shape[1]
-    B = np.asarray(deltas, dtype=np.float64).reshape(r, -1)
-    G = B @ B.T
+    if gram is None:
+        B = np.asarray(deltas, dtype=np.float64).reshape(W.shape[1], -1)
+        gram = B @ B.T
     A = model.rig_components / model.stddev[:, None]
-    return ((W - model.rig_mean) @ G @ A.T) / model.stddev
+    return ((W - model.rig_mean) @ gram @ A.T) / model.stddev
 
 
 SHAPE_WORDS: dict[str, str] = {
@@ -381,7 +384,7 @@ def build_rig_model(capture, rig, k: int | None = None, variance: float = 0.99) 
             "unmapped": list(unmapped),
             # how far each shape moves the face at full weight (its largest vertex displacement): readings rank
             # a component's shapes by what they do to the face, not by their weights alone
-            "shape_sizes": [float(v) for v in np.linalg.norm(np.asarray(rig.deltas), axis=2).max(axis=1)],
+            "shape_sizes": [float(v) for v in rig.shape_sizes],
             # the paper's 39 markers sampled on the head (its vertices), and their Figure 3 wireframe
             "markers": _rig_markers(rig),
         },
@@ -392,5 +395,5 @@ def build_rig_model(capture, rig, k: int | None = None, variance: float = 0.99) 
         "source_sha256": file_hash(src) if src and Path(src).is_file() else None,
         "n_source_frames": capture.n_frames,
     }
-    model = fit_rig_space(filled, rig.deltas, rig.neutral, k=k, variance=variance, metadata=meta)
-    return model, rig_scores(model, filled, rig.deltas)
+    model = fit_rig_space(filled, rig.deltas, rig.neutral, k=k, variance=variance, metadata=meta, gram=rig.gram)
+    return model, rig_scores(model, filled, rig.deltas, rig.gram)

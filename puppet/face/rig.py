@@ -189,6 +189,18 @@ class FaceRig:
         """(V,) bool: the vertices that some expression moves (by more than 1e-6 of the rig's units)."""
         return _ro((np.abs(self.deltas) > 1e-6).any(axis=(0, 2)))
 
+    @functools.cached_property
+    def gram(self) -> np.ndarray:
+        """(R, R) float64: the shapes' inner products ``B B^T`` over every vertex, the metric the rig-space PCA
+        (:func:`puppet.face.fit.fit_rig_space`) and its scores work in; worked out once per rig."""
+        B = np.asarray(self.deltas, dtype=np.float64).reshape(self.n_shapes, -1)
+        return _ro(B @ B.T)
+
+    @functools.cached_property
+    def shape_sizes(self) -> np.ndarray:
+        """(R,) how far each shape moves the face at full weight: its largest vertex displacement."""
+        return _ro(np.linalg.norm(np.asarray(self.deltas, dtype=np.float64), axis=2).max(axis=1))
+
     def index(self, name: str) -> int:
         """Index of a shape by name (``KeyError`` listing the names when it is absent)."""
         try:

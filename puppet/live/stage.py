@@ -58,7 +58,7 @@ def _scores(fm: FaceModel, cap) -> np.ndarray:
 
         rig = load_rig()
         W, _ = rig_weights(cap, fm.rig_names or list(rig.names))
-        return rig_scores(fm, np.nan_to_num(W), rig.deltas)
+        return rig_scores(fm, np.nan_to_num(W), rig.deltas, rig.gram)
     from puppet.capture.clean import clean
     from puppet.face.fit import scores
 
