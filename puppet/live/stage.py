@@ -7,6 +7,7 @@ One place decides the defaults (the embedded capture, its model, the fox as the 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,14 +19,21 @@ from puppet.face.model import FaceModel, ModelError
 
 @dataclass
 class Stage:
-    """A model, a new face with the same markers and components, and the capture's coefficients to play."""
+    """A model, a new face with the same markers and components, and the capture's coefficients to play.
+
+    The default new face (the fox) is made when it is first asked for: ``record`` needs only the model."""
 
     model: FaceModel
-    new_face: FaceModel
+    given_face: FaceModel | None
     scores: np.ndarray  # (N, k) float32, in sigma
     rate: float
     source: str
     head: np.ndarray | None = None  # (N, 3) yaw, pitch, roll of the capture's head, where it has one
+
+    @functools.cached_property
+    def new_face(self) -> FaceModel:
+        """The face on the right: the one given, else the default for the model (:func:`default_new_face`)."""
+        return self.given_face if self.given_face is not None else default_new_face(self.model)
 
 
 def _fit(cap):
@@ -108,6 +116,6 @@ def open_stage(
                 f"face has {fm.k} over {len(fm.names)}; make it from this model (facepuppet perform, E to edit)"
             )
     else:
-        new = default_new_face(fm)
+        new = None
     source = str(cap_path.name if cap_path else Path(model).name)
     return Stage(fm, new, np.asarray(sc, dtype=np.float32), rate, source, head)
