@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from puppet.capture.weights import WeightCapture
-from puppet.cli.common import console, default_capture, stages
+from puppet.cli.common import console, stages
 from puppet.errors import UsageError
 
 
@@ -19,9 +19,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
     from puppet.capture.formats import read_capture
     from puppet.face.fit import build_model, describe, scores
-    from puppet.resources import resolve
+    from puppet.resources import default_capture_path, resolve
 
-    path = resolve("capture", args.file) if args.file else default_capture()
+    path = resolve("capture", args.file) if args.file else default_capture_path()
     size = path.stat().st_size if path.is_file() else 0
     con = console()
     with stages(args.progress or size > 2_000_000, 4) as step:

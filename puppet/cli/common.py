@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
 
 import numpy as np
 
@@ -34,12 +33,6 @@ def stages(enabled: bool, total: int) -> Iterator:
 
         yield step
         bar.update(total)
-
-
-def default_capture() -> Path:
-    from puppet.resources import default_capture_path
-
-    return default_capture_path()
 
 
 def size_arg(text: str) -> tuple[int, int]:

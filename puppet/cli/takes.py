@@ -201,6 +201,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     from puppet.export import EXPORT_FORMATS, export_take
     from puppet.export.sampling import check_model
     from puppet.face.model import FaceModel
+    from puppet.live.stage import open_stage
     from puppet.takes.journal import load_take
 
     out = Path(args.to)
@@ -210,7 +211,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     if not Path(args.take).exists():
         raise UsageError(f"{args.take}: no such take")
     take = load_take(args.take)
-    model = FaceModel.load(args.model) if args.model else stage_from_defaults().model
+    model = FaceModel.load(args.model) if args.model else open_stage().model  # the model it was recorded with
     right = None
     if args.face:
         from puppet.resources import resolve
@@ -231,13 +232,6 @@ def cmd_export(args: argparse.Namespace) -> int:
         soft_wrap=True,
     )
     return 0
-
-
-def stage_from_defaults():
-    """The default stage (the embedded capture and its model), for a take recorded against it."""
-    from puppet.live.stage import open_stage
-
-    return open_stage()
 
 
 def add_commands(sub) -> None:
