@@ -42,6 +42,10 @@ RIG_FILE = "ict_head.npz"
 MARKERS_SUFFIX = "_markers.json"
 """A rig file ``X.npz`` carries its marker correspondences in ``X_markers.json`` beside it."""
 
+LOD_SUFFIX = "_lod.npz"
+"""A rig file ``X.npz`` may carry a level of detail for drawing, its ``triangles`` in ``X_lod.npz`` beside it
+(written by ``python -m puppet.render.lod``)."""
+
 MARKER_SETS = ("layout39", "ibug68", "mediapipe68")
 """The correspondences :meth:`FaceRig.markers` knows."""
 
@@ -91,6 +95,8 @@ class FaceRig:
     units: str = "cm"
     source: str | None = None
     correspondences: dict[str, dict[str, int]] = field(default_factory=dict)
+    lod_triangles: np.ndarray | None = None
+    """The triangles of a level of detail over the same vertices (``*_lod.npz``), or None."""
 
     def __post_init__(self) -> None:
         where = self.source or "<rig>"
@@ -159,6 +165,7 @@ class FaceRig:
             raise RigError(f"not a readable face rig ({type(exc).__name__}: {exc})", file=path) from None
         sidecar = path.with_name(path.stem + MARKERS_SUFFIX)
         correspondences = read_markers(sidecar) if sidecar.is_file() else {}
+        lod = read_lod(path.with_name(path.stem + LOD_SUFFIX), len(arrays["neutral"]))
         return cls(
             neutral=arrays["neutral"],
             triangles=arrays["triangles"],
@@ -170,6 +177,7 @@ class FaceRig:
             units=units,
             source=str(path),
             correspondences=correspondences,
+            lod_triangles=lod,
         )
 
     # ------------------------------------------------------------------------------------------------- queries
@@ -263,6 +271,21 @@ def load_rig() -> FaceRig:
 
 
 # ----------------------------------------------------------------------------------------------- marker files
+
+
+def read_lod(path: str | Path, n_vertices: int) -> np.ndarray | None:
+    """A rig's level of detail: the ``triangles`` (T, 3) of ``path`` when the file is there, None when not."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            tris = np.asarray(data["triangles"], dtype=np.int64).reshape(-1, 3)
+    except (OSError, ValueError, KeyError) as exc:
+        raise RigError(f"not a readable level of detail ({type(exc).__name__}: {exc})", file=path) from None
+    if len(tris) and (tris.min() < 0 or tris.max() >= n_vertices):
+        raise RigError(f"a level-of-detail triangle names a vertex outside the rig's {n_vertices}", file=path)
+    return _ro(tris.astype(np.int32))
 
 
 def read_markers(path: str | Path) -> dict[str, dict[str, int]]:

@@ -40,7 +40,7 @@ from puppet.render.paint import paint_map, rig_materials
 from puppet.render.rig import unit_mm
 from puppet.render.shader_source import shader_source, with_defines
 
-__all__ = ["DEFAULT_BACKGROUND", "MAX_COMPONENTS", "MODES", "FaceRenderer", "Studio"]
+__all__ = ["DEFAULT_BACKGROUND", "MAX_COMPONENTS", "MODES", "FaceRenderer", "Studio", "software_gl"]
 
 MAX_COMPONENTS = 64
 """Most coefficients a renderer takes (the size of the shader's uniform array)."""
@@ -78,6 +78,13 @@ def _mat(m: np.ndarray) -> bytes:
 
 
 # ------------------------------------------------------------------------------------------------------ renderer
+def software_gl(ctx: moderngl.Context) -> bool:
+    """Whether ``ctx`` renders on the CPU (Mesa's llvmpipe or softpipe, SwiftShader), where what the vertex stage
+    does is dear and the studio draws its rig faces at their level of detail."""
+    name = str(ctx.info.get("GL_RENDERER", "")).lower()
+    return any(word in name for word in ("llvmpipe", "softpipe", "swiftshader"))
+
+
 class FaceRenderer:
     """One face model on the GPU: its basis uploaded once, drawn as a lit surface or the marker wireframe.
 
@@ -86,7 +93,10 @@ class FaceRenderer:
     a vertex buffer, exactly once per vertex; then the draw, which reads that buffer like any mesh. (Blending in
     the drawing shader instead makes software rasterisers re-blend shared vertices of indexed triangles several
     times over.) ``levels`` is the Loop subdivision level of the surface (3: 1,880 vertices for the default
-    face; see :mod:`puppet.render.mesh`). Each method makes ``ctx`` current first.
+    face; see :mod:`puppet.render.mesh`); ``cpu_blend`` blends the surface in numpy instead (None: where the
+    GL is a software rasteriser, see :func:`software_gl`); ``lod`` draws a rig face at its rig's level of detail
+    (a third of the triangles, :mod:`puppet.render.lod`), as the studio window does there. Each method makes
+    ``ctx`` current first.
     """
 
     def __init__(
@@ -95,11 +105,20 @@ class FaceRenderer:
         model: FaceModel,
         layout: FaceLayout | None = None,
         levels: int = 3,
+        lod: bool = False,
+        cpu_blend: bool | None = None,
     ) -> None:
         self.ctx = ctx
         _activate(ctx)
         self._layout = layout
         self._levels = int(levels)
+        self._lod = bool(lod)
+        if cpu_blend is None:
+            cpu_blend = software_gl(ctx)
+        self.cpu_blend = bool(cpu_blend)
+        """Whether the surface is blended in numpy and uploaded (the default on a software rasteriser, whose
+        single-threaded vertex stage blends 22,000 rig vertices 10x slower than one matrix product) rather than
+        in the blend pass on the GPU."""
         self._objects: list = []
         self._max_tex = int(ctx.info.get("GL_MAX_TEXTURE_SIZE", 8192))
         self._coeffs = np.zeros(MAX_COMPONENTS, dtype=np.float32)
@@ -197,6 +216,34 @@ class FaceRenderer:
         starts, ends = idx[np.r_[0, cuts + 1]], idx[np.r_[cuts, len(idx) - 1]] + 1
         return [(int(a), int(b - a)) for a, b in zip(starts, ends, strict=True)]
 
+    def _cpu_basis(self, texels: np.ndarray, triangles: np.ndarray | None = None) -> None:
+        """The numpy blend's operands: the vertices the triangles draw, and per coefficient (then the mean) their
+        position and tangents as one float32 row, so a frame is one ``c_aug @ basis`` product."""
+        n, k = self._n_surface, self.mesh.k
+        if triangles is not None:
+            self._cpu_used = np.unique(np.asarray(triangles, dtype=np.int64)) if n else np.zeros(0, np.int64)
+        used = self._cpu_used
+        block = texels[: n * 3 * (k + 1)].reshape(n, k + 1, 9)[used]  # (U, k+1, 9)
+        self._cpu_rows = np.ascontiguousarray(block.transpose(1, 0, 2).reshape(k + 1, -1), dtype=np.float32)
+        self._cpu_out = np.zeros((n, 6), dtype=np.float32)
+        self._cpu_c = np.zeros(k + 1, dtype=np.float32)
+        self._cpu_c[k] = 1.0
+
+    def _blend_cpu(self) -> None:
+        """Blend the drawn surface vertices for ``self._coeffs`` in numpy and upload them with their normals."""
+        k = self.mesh.k
+        self._cpu_c[:k] = self._coeffs[:k]
+        # einsum's own loop, not BLAS: a BLAS worker thread left spinning after the product takes a core from
+        # the software rasteriser for the rest of the frame (a third of the frame rate, measured)
+        flat = np.einsum("i,ij->j", self._cpu_c, self._cpu_rows)
+        block = flat.reshape(-1, 3, 3)
+        out = self._cpu_out
+        out[self._cpu_used, :3] = block[:, 0]
+        out[self._cpu_used, 3:] = np.cross(block[:, 1], block[:, 2])
+        # fresh storage each frame, so the upload does not wait for the rasteriser to finish the last frame
+        self._surface_vbo.orphan(out.nbytes)
+        self._surface_vbo.write(out)
+
     def _wire_texels(self) -> np.ndarray:
         return self.mesh.wire_basis().transpose(1, 0, 2).reshape(-1, 3)  # (M (k+1), 3)
 
@@ -206,7 +253,7 @@ class FaceRenderer:
             raise ValueError(f"the renderer takes up to {MAX_COMPONENTS} components; this model has {model.k}")
         self._release_objects()
         self.model = model
-        self.mesh = FaceMesh.from_model(model, self._layout, self._levels)
+        self.mesh = FaceMesh.from_model(model, self._layout, self._levels, lod=self._lod)
         mesh = self.mesh
         ctx = self.ctx
         surface_texels = self._surface_texels()
@@ -259,6 +306,7 @@ class FaceRenderer:
         ]
         self._n_surface = n_surf
         self._surface_runs = self._moving_runs(surface_texels)
+        self._cpu_basis(surface_texels, triangles)
         self._n_tri_indices = int(triangles.size)
         self._n_link_indices = int(mesh.links.size)
         # an overlay sits this far in front of the surface: the most a marker lies under the subdivided skin
@@ -333,6 +381,7 @@ class FaceRenderer:
                 texels = self._surface_texels()
                 self._write_texels(self._surface_tex, texels)
                 self._surface_runs = self._moving_runs(texels)
+                self._cpu_basis(texels)
             self._write_texels(self._wire_tex, self._wire_texels())
             self._paint_buf.write(self._paint().tobytes())
             self._blended = {"surface": None, "wire": None}
@@ -359,6 +408,10 @@ class FaceRenderer:
         runs = [(0, self._n_surface if what == "surface" else self.mesh.n_wire)]
         if what == "surface" and self._blended[what] is not None:  # the still vertices hold from the last pass
             runs = self._surface_runs
+        if what == "surface" and self.cpu_blend and self._n_surface:
+            self._blend_cpu()
+            self._blended[what] = key
+            return
         if what == "surface":
             prog, vao, vbo, n = self._blend_surface, self._blend_surface_vao, self._surface_vbo, self._n_surface
             tex, width = self._surface_tex, self._surface_width

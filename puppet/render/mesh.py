@@ -354,6 +354,9 @@ class FaceMesh:
     display: tuple[float, np.ndarray, np.ndarray] | None = None
     rig: RigData | None = None
     units: str = "mm"
+    shading_triangles: np.ndarray | None = None
+    """The triangles the surface's normals come from when they are not ``triangles``: a rig face drawn at a level
+    of detail (:mod:`puppet.render.lod`) keeps the full mesh's normals on its fewer triangles."""
 
     @property
     def is_mesh_face(self) -> bool:
@@ -361,9 +364,10 @@ class FaceMesh:
         return self.marker_vertices is not None
 
     @classmethod
-    def _from_mesh_face(cls, model: FaceModel) -> FaceMesh:
+    def _from_mesh_face(cls, model: FaceModel, lod: bool = False) -> FaceMesh:
         """The surface of a mesh face: its own vertices and triangles (``S`` the identity), the bound vertices as
-        its markers, shown in the marker frame and units when the face file carries the alignment."""
+        its markers, shown in the marker frame and units when the face file carries the alignment. With ``lod``
+        a rig face draws its rig's level of detail (:func:`puppet.render.rig.lod_triangles`)."""
         info = model.metadata.get("mesh") or {}
         m = model.dim // 3
         rig = _rig_of(model)
@@ -415,6 +419,8 @@ class FaceMesh:
             units=str((model.metadata.get("rig") or {}).get("units", "cm")) if rig is not None else "mm",
         )
         mesh.S_loop = mesh.S
+        if lod and rig is not None and faces_in is rig.triangles and rig.lod is not None:
+            mesh.shading_triangles, mesh.triangles = faces, np.asarray(rig.lod, dtype=np.int64)
         mesh.set_model(model)
         return mesh
 
@@ -426,14 +432,16 @@ class FaceMesh:
         levels: int = 3,
         corners: Iterable[str] | None = None,
         interpolate: bool = True,
+        lod: bool = False,
     ) -> FaceMesh:
         """Build the mesh of a model, matching the layout's markers to the model's by name.
 
         ``corners`` names boundary markers that stay sharp (default: the layout's "mouth_corners" region, so
         the lips meet at a point as they do on a face); ``interpolate`` puts the surface through the markers.
+        ``lod`` draws a rig face at its rig's level of detail (fewer triangles, the same vertices and normals).
         """
         if (model.metadata or {}).get("kind") == "mesh":
-            return cls._from_mesh_face(model)
+            return cls._from_mesh_face(model, lod=lod)
         layout = resolve_layout(model, layout)
         m = model.dim // 3
         to_model = _model_marker_map(model, layout)
@@ -489,7 +497,8 @@ class FaceMesh:
             scale, rot, shift = self.display
             self.mean = scale * self.mean @ rot.T + shift
             self.basis = scale * self.basis @ rot.T
-        self.G_u, self.G_v = tangent_operators(self.S @ self.mean, self.triangles)
+        shading = self.triangles if self.shading_triangles is None else self.shading_triangles
+        self.G_u, self.G_v = tangent_operators(self.S @ self.mean, shading)
 
     @property
     def k(self) -> int:

@@ -52,6 +52,9 @@ class RigData:
     triangles: np.ndarray
     parts: dict[str, tuple[int, int]]
     landmarks: np.ndarray
+    lod: np.ndarray | None = None
+    """The triangles of the rig's level of detail (:mod:`puppet.render.lod`), over the same vertices; None when
+    the rig ships none."""
 
 
 @functools.lru_cache(maxsize=4)
@@ -69,6 +72,7 @@ def load_rig(name: str = "ict_head") -> RigData:
         triangles=np.asarray(rig.triangles, dtype=np.int64).reshape(-1, 3),
         parts={str(k): (int(v[0]), int(v[1])) for k, v in rig.parts.items()},
         landmarks=np.asarray(rig.landmark_vertices, dtype=np.int64),
+        lod=None if rig.lod_triangles is None else np.asarray(rig.lod_triangles, dtype=np.int64).reshape(-1, 3),
     )
 
 
@@ -269,12 +273,17 @@ def lash_coordinates(
 
 
 def face_box(rest: np.ndarray, landmarks: np.ndarray, units: str | None = "cm") -> tuple[np.ndarray, np.ndarray]:
-    """The box a camera frames a rig face by: the jaw line's width, from below the chin (room for the jaw to
-    open) to a little forehead above the brows, and the depth from the jaw's corners to the nose tip (from the
-    68 iBUG landmark vertices)."""
+    """The box a camera frames a rig face by: the whole head above the chin (the skull, the ears, a fox's ear
+    tips), from below the chin (room for the jaw to open) to the top, at least the jaw line's width, and the
+    depth from the jaw's corners to the nose tip (from the 68 iBUG landmark vertices)."""
+    rest = np.asarray(rest, dtype=np.float64)
     lm = rest[np.asarray(landmarks, dtype=np.int64)]
-    jaw, brows = lm[0:17], lm[17:27]
+    jaw = lm[0:17]
     cm = 10.0 / unit_mm(units)
-    lo = np.array([jaw[:, 0].min(), lm[8, 1] - 1.2 * cm, jaw[:, 2].min()])
-    hi = np.array([jaw[:, 0].max(), brows[:, 1].max() + 1.0 * cm, lm[27:36, 2].max()])
+    bottom = lm[8, 1] - 1.2 * cm
+    head = rest[rest[:, 1] >= bottom]
+    lo = np.array([min(jaw[:, 0].min(), head[:, 0].min()), bottom, head[:, 2].min()])
+    hi = np.array(
+        [max(jaw[:, 0].max(), head[:, 0].max()), head[:, 1].max(), max(lm[27:36, 2].max(), head[:, 2].max())]
+    )
     return lo, hi

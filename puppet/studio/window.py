@@ -35,6 +35,25 @@ EDIT_SHOW_SIGMA = 2.0
 PICK_RADIUS = 14.0
 """How near (pixels) a press must be to a marker to grab it in edit mode."""
 DRAW_MODES = ("surface", "wire", "both")
+TARGET_FPS = 60.0
+"""The frame rate the window holds on software GL by drawing the face views at a lower resolution."""
+MIN_SCALE = 0.5
+"""The lowest resolution (a fraction of the window's) the face views are drawn at to hold :data:`TARGET_FPS`."""
+
+
+def next_scale(scale: float, fps: float, target: float = TARGET_FPS, floor: float = MIN_SCALE) -> float:
+    """The face views' next resolution (a fraction of the window's) from the frame rate they held at ``scale``:
+    down when short of ``target`` (the pixels' share of a frame goes with the square of the scale), up again,
+    a step at a time, when there is a fifth to spare; in steps of 0.05, so a steady frame rate holds it still."""
+    if fps <= 0:
+        return scale
+    if fps < 0.95 * target:
+        new = scale * max(0.8, (fps / target) ** 0.5)
+    elif fps > 1.2 * target:
+        new = scale + 0.05
+    else:
+        return scale
+    return float(min(1.0, max(floor, round(new / 0.05) * 0.05)))
 
 
 @dataclass
@@ -49,7 +68,11 @@ class Drag:
 
 
 class StudioWindow:
-    """The interactive studio. ``run()`` opens the loop; tests call ``frame(events, dt)`` themselves."""
+    """The interactive studio. ``run()`` opens the loop; tests call ``frame(events, dt)`` themselves.
+
+    ``adaptive`` (default: on a software rasteriser, in a window) draws rig faces at their level of detail and
+    scales the face views' resolution to hold :data:`TARGET_FPS` (see :func:`next_scale`); False draws every
+    triangle at every pixel, as the offscreen window for pictures and videos does."""
 
     def __init__(
         self,
@@ -65,6 +88,7 @@ class StudioWindow:
         offscreen: bool = False,
         rig=None,
         library: str | Path | None = None,
+        adaptive: bool | None = None,
     ) -> None:
         import moderngl
         import pygame
@@ -142,8 +166,18 @@ class StudioWindow:
             self.library = TakeLibrary(library)
             self.recorder.sink_factory = lambda m: self.library.create(m, model.k)
         self.capture_playback = self.state.playback
-        self.left = FaceRenderer(self.ctx, model, levels=levels)
-        self.right = FaceRenderer(self.ctx, self._right_model(), levels=levels)
+        from puppet.render.gl import software_gl
+
+        # on software GL a window draws rig faces at their level of detail and scales its face views to hold
+        # the frame rate (pictures and videos, drawn offscreen, keep every triangle and pixel)
+        self.adaptive = software_gl(self.ctx) and not offscreen if adaptive is None else bool(adaptive)
+        self.render_scale = 1.0
+        """The resolution the face views are drawn at, as a fraction of the window's: 1 draws every pixel; below
+        1 the views are drawn smaller and stretched over their viewports. Adjusted every half second while
+        ``adaptive``; set it (and ``adaptive`` False) to fix it."""
+        self._scaled: tuple | None = None
+        self.left = FaceRenderer(self.ctx, model, levels=levels, lod=self.adaptive)
+        self.right = FaceRenderer(self.ctx, self._right_model(), levels=levels, lod=self.adaptive)
         self._revision = self.editor.revision
         lo = np.minimum(*(r.mesh.bounds()[0] for r in (self.left, self.right)))
         hi = np.maximum(*(r.mesh.bounds()[1] for r in (self.left, self.right)))
@@ -518,15 +552,34 @@ class StudioWindow:
         for _, renderer, coeffs in faces:
             # the blend passes first: run mid-frame, they make a software rasteriser flush a half-drawn frame
             renderer.prepare(coeffs, draw_as, markers)
-        self.target.use()
-        ctx.viewport = (0, 0, w, h)
-        ctx.clear(*PANEL_BG[:3], 1.0, depth=1.0)
+        scale = self.render_scale
+        if scale < 1.0:
+            fbo, tex, up, up_vao = self._scaled_target()
+            fbo.use()
+        else:
+            self.target.use()
+            ctx.viewport = (0, 0, w, h)
+            ctx.clear(*PANEL_BG[:3], 1.0, depth=1.0)
+        views = []
         for side, renderer, coeffs in faces:
             vp = self.viewport(side)
+            if scale < 1.0:
+                vp = tuple(max(1, round(v * scale)) if i >= 2 else round(v * scale) for i, v in enumerate(vp))
+            views.append(vp)
             bg = (0.22, 0.24, 0.28) if side == "left" else (0.24, 0.23, 0.27)
             ctx.clear(*bg, 1.0, depth=1.0, viewport=vp)
             renderer.draw(coeffs, vp, self.cameras[side], draw_as, markers)
         ctx.disable(moderngl.DEPTH_TEST)
+        if scale < 1.0:  # stretch the small views over the window's
+            self.target.use()
+            ctx.viewport = (0, 0, w, h)
+            ctx.clear(*PANEL_BG[:3], 1.0)
+            tex.use(0)
+            for side, (x, y, vw, vh) in zip(("left", "right"), views, strict=True):
+                ctx.viewport = self.viewport(side)
+                up["u_source"].value = (x / w, y / h, vw / w, vh / h)
+                up_vao.render(moderngl.TRIANGLES, vertices=3)
+            ctx.viewport = (0, 0, w, h)
         self._draw_timeline()
         self._draw_panel()
         self._draw_status()
@@ -535,6 +588,36 @@ class StudioWindow:
         if self.show_help:
             self._draw_help()
         self.overlay.flush(w, h)
+
+    def _scaled_target(self) -> tuple:
+        """The framebuffer the face views are drawn into below full resolution (window-sized, drawn in part),
+        its colour texture and the program that stretches it over the window; made once per window size."""
+        if self._scaled is None or self._scaled[0] != self.size:
+            import moderngl
+
+            from puppet.render.shader_source import shader_source
+
+            self._release_scaled()
+            tex = self.ctx.texture(self.size, 4)
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            tex.repeat_x = tex.repeat_y = False
+            depth = self.ctx.depth_renderbuffer(self.size)
+            fbo = self.ctx.framebuffer(color_attachments=[tex], depth_attachment=depth)
+            prog = self.ctx.program(
+                vertex_shader=shader_source("background.vert.glsl"),  # one triangle over the viewport
+                fragment_shader=shader_source("upscale.frag.glsl"),
+            )
+            prog["u_image"].value = 0
+            prog["u_texel"].value = (1.0 / self.size[0], 1.0 / self.size[1])
+            self._scaled = (self.size, fbo, tex, depth, prog, self.ctx.vertex_array(prog, []))
+        _, fbo, tex, _, prog, vao = self._scaled
+        return fbo, tex, prog, vao
+
+    def _release_scaled(self) -> None:
+        if self._scaled is not None:
+            for obj in reversed(self._scaled[1:]):
+                obj.release()
+            self._scaled = None
 
     def _draw_panel(self) -> None:
         ov, lay, st = self.overlay, self.layout, self.state
@@ -593,7 +676,8 @@ class StudioWindow:
         pb = st.playback
         play = "mean" if st.at_mean else ("playing" if pb.playing else "paused")
         parts = [
-            f"{self._fps:5.1f} fps" if self._fps else "-- fps",
+            (f"{self._fps:5.1f} fps" if self._fps else "-- fps")
+            + (f" at {self.render_scale:.0%}" if self.render_scale < 1.0 else ""),
             f"frame {pb.frame + 1}/{pb.n_frames}  {pb.time:6.2f} s",
             play,
             DRAW_MODES[self.draw_mode],
@@ -666,6 +750,8 @@ class StudioWindow:
         if now - self._fps_t >= 0.5:
             self._fps = self._fps_n / (now - self._fps_t)
             self._fps_t, self._fps_n = now, 0
+            if self.adaptive:
+                self.render_scale = next_scale(self.render_scale, self._fps)
 
     def run(self, seconds: float | None = None, max_frames: int | None = None) -> int:
         """The interactive loop, until the window closes (or ``seconds`` / ``max_frames`` run out)."""
@@ -707,6 +793,7 @@ class StudioWindow:
         if self.rig is not None:
             self.rig.close()
         self.overlay.release()
+        self._release_scaled()
         self.left.release()
         self.right.release()
         if self.offscreen:

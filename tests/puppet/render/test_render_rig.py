@@ -145,19 +145,32 @@ def test_each_eyeball_is_a_cornea_shell_over_an_iris():
         assert 18.0 < eye.iris_deg < 32.0 and 0.2 * eye.iris_deg <= eye.pupil_deg <= 0.5 * eye.iris_deg
 
 
-def test_the_gpu_blends_the_rig_face(studio, face):
-    # the first pass blends every vertex, the next ones only those the components move: the same surface
-    for c in (np.array([1.5, -0.7, 0.4]), np.array([-0.3, 2.0, 1.0]), np.zeros(3)):
-        pos, _ = studio.left.gpu_surface(c)
-        np.testing.assert_allclose(pos, face.reconstruct(c, dtype=np.float64).reshape(-1, 3), atol=1e-4)
-    runs = studio.left._surface_runs
-    assert 0 < sum(n for _, n in runs) < studio.left.mesh.n_vertices  # the skull is not blended again
+@pytest.mark.parametrize("cpu_blend", [False, True])
+def test_both_blends_give_the_rig_face(studio, face, cpu_blend):
+    from puppet.render.gl import FaceRenderer
+
+    # the GPU pass blends every vertex first, then only those the components move; the numpy blend (the default
+    # on software GL) blends the vertices the triangles draw: both give the model's surface there
+    renderer = FaceRenderer(studio.ctx, face, cpu_blend=cpu_blend)
+    try:
+        drawn = np.unique(renderer._rig.order(renderer.mesh.triangles)[0])
+        for c in (np.array([1.5, -0.7, 0.4]), np.array([-0.3, 2.0, 1.0]), np.zeros(3)):
+            pos, normals = renderer.gpu_surface(c)
+            want = face.reconstruct(c, dtype=np.float64).reshape(-1, 3)
+            idx = drawn if cpu_blend else slice(None)
+            np.testing.assert_allclose(pos[idx], want[idx], atol=1e-4)
+            assert np.all(np.abs(np.linalg.norm(normals[drawn], axis=1) - 1.0) < 1e-6)
+        if not cpu_blend:
+            runs = renderer._surface_runs
+            assert 0 < sum(n for _, n in runs) < renderer.mesh.n_vertices  # the skull is not blended again
+    finally:
+        renderer.release()
 
 
-def test_the_camera_frames_the_face_not_the_head(studio, background):
+def test_the_camera_frames_the_head_above_the_chin(studio, background):
     img = studio.render(np.zeros(3)).astype(int)
     drawn = np.abs(img - background.astype(int)).max(axis=2) > 12
-    assert drawn.mean() > 0.45  # the face fills the view
+    assert drawn.mean() > 0.25  # the head fills much of the view
     mesh = studio.left.mesh
     lm = mesh.mean[mesh.rig.landmarks]
     cam, vp = studio.cameras[0], studio.viewports()[0]
@@ -165,9 +178,11 @@ def test_the_camera_frames_the_face_not_the_head(studio, background):
     chin = cam.project(lm[8:9], vp)[0]
     brows = cam.project(lm[17:27], vp)
     assert np.all((eyes >= 0) & (eyes < SIZE)) and 0 <= chin[1] < SIZE[1] and brows[:, 1].min() > 0
-    assert (chin[1] - eyes[:, 1].mean()) / SIZE[1] > 0.5  # eyes to chin: most of the height
+    assert (chin[1] - eyes[:, 1].mean()) / SIZE[1] > 0.3  # eyes to chin: a third of the height and more
     top = cam.project(mesh.mean[[int(np.argmax(mesh.mean[:, 1]))]], vp)[0]
-    assert top[1] < 0.25 * SIZE[1]  # not the whole head: the crown is at (or past) the top edge
+    assert 0 < top[1] < 0.2 * SIZE[1]  # the whole head: the crown (a fox's ear tips) just inside the top edge
+    ears = cam.project(mesh.mean[[int(np.argmin(mesh.mean[:, 0])), int(np.argmax(mesh.mean[:, 0]))]], vp)
+    assert np.all((ears[:, 0] > 0) & (ears[:, 0] < SIZE[0]))  # and the ears inside the sides
     # orbit and zoom still move the view, and reset brings back the framing
     cam.orbit(35.0, 10.0)
     cam.zoom(0.8)

@@ -15,7 +15,12 @@ from puppet.render import shader_source as shaders
 from puppet.render.shader_source import shader_source
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
-USERS = ["puppet/render/gl.py", "puppet/render/offscreen.py", "puppet/studio/overlay.py"]
+USERS = [
+    "puppet/render/gl.py",
+    "puppet/render/offscreen.py",
+    "puppet/studio/overlay.py",
+    "puppet/studio/window.py",
+]
 
 
 def _shader_files() -> list[str]:

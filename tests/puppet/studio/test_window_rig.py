@@ -50,3 +50,27 @@ def test_the_papers_view_is_one_key_away(win):
     assert bright > 0.002 and skin < 0.05  # the 39 markers and their wireframe, no surface
     assert np.abs(wire - surface).mean() > 5
     win.draw_mode = 0
+
+
+def test_the_window_holds_its_frame_rate_by_drawing_the_views_smaller(win):
+    from puppet.studio.window import MIN_SCALE, next_scale
+
+    # on software GL (here, llvmpipe) the window draws the rig's level of detail and may scale its face views
+    assert win.adaptive and win.left.n_triangles < 0.45 * 50996
+    win.adaptive = False  # fixed scales, to compare
+    win.state.playing = False
+    try:
+        win.render_scale = 1.0
+        full = _left_face(win.snapshot(), win)
+        win.render_scale = 0.5
+        half = _left_face(win.snapshot(), win)
+    finally:
+        win.render_scale, win.adaptive = 1.0, True
+    # the same picture, softer: close on average, not identical, and nothing left of the stale target
+    assert 0.2 < np.abs(half - full).mean() < 8.0
+    assert np.abs(half.mean(axis=(0, 1)) - full.mean(axis=(0, 1))).max() < 4.0
+    assert next_scale(1.0, 30.0) == pytest.approx(0.8)  # short of 60: down, at most a fifth at a time
+    assert next_scale(0.8, 45.0) == pytest.approx(0.7)
+    assert next_scale(0.55, 20.0) == pytest.approx(MIN_SCALE)  # never below the floor
+    assert next_scale(0.7, 59.0) == pytest.approx(0.7)  # near the target: holds still
+    assert next_scale(0.7, 80.0) == pytest.approx(0.75) and next_scale(1.0, 200.0) == 1.0
