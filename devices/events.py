@@ -7,6 +7,7 @@ control name :data:`STATUS`. Times come from one monotonic :data:`Clock`. Nothin
 
 from __future__ import annotations
 
+import math
 import queue
 import time
 from collections.abc import Callable
@@ -38,20 +39,22 @@ class ControlEvent:
     kind: str = "continuous"
 
     def to_json(self) -> dict:
-        """The event as one JSON-lines record (the format ``facepuppet monitor --log`` writes)."""
-        return {
-            "device": self.device,
-            "control": self.control,
-            "value": self.value,
-            "t": self.t,
-            "kind": self.kind,
-        }
+        """The event as one JSON-lines record (the format ``facepuppet monitor --log`` writes). A value that is
+        not finite (NaN, an infinity: what a broken sensor may send) is kept, flagged: ``"value": null`` with
+        ``"nonfinite": "nan"`` (or ``"inf"``, ``"-inf"``), since strict JSON has no such numbers."""
+        value = self.value
+        d = {"device": self.device, "control": self.control, "value": value, "t": self.t, "kind": self.kind}
+        if not math.isfinite(value):
+            d["value"] = None
+            d["nonfinite"] = "nan" if value != value else ("inf" if value > 0 else "-inf")
+        return d
 
     @classmethod
     def from_json(cls, d: dict) -> ControlEvent:
-        return cls(
-            str(d["device"]), str(d["control"]), float(d["value"]), float(d["t"]), str(d.get("kind", "continuous"))
-        )
+        """The event of a :meth:`to_json` record (a flagged non-finite value comes back as NaN or an infinity)."""
+        flag = d.get("nonfinite")
+        value = float(flag) if flag in ("nan", "inf", "-inf") else float(d["value"])
+        return cls(str(d["device"]), str(d["control"]), value, float(d["t"]), str(d.get("kind", "continuous")))
 
 
 class EventQueue:

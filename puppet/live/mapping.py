@@ -233,6 +233,11 @@ def parse_mapping(text: str, source: str | None = None, k: int | None = None) ->
     )  # fmt: skip
 
 
+MAX_RANGE = 1e6
+"""The largest magnitude a mapping's input or output range may reach: beyond it the arithmetic of a frame (the
+span, a curve) overflows to infinity or NaN; no controller or face needs more."""
+
+
 def _is_number(v: object) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(float(v))
 
@@ -302,6 +307,12 @@ def _entry(raw: dict, i: int, start: int, end: int, lines: list[str], poses: dic
             lo, hi = (float(x) for x in raw[key])
             if key == "input" and lo == hi:
                 raise err(key, "the range is empty", "give two different ends")
+            if not math.isfinite(hi - lo) or max(abs(lo), abs(hi)) > MAX_RANGE:
+                what, eg = ("sigmas", "[-3.0, 3.0]") if key == "output" else ("values", "[0.0, 1.0]")
+                raise err(
+                    key, f"the range {raw[key]!r} is not a usable range of {what}",
+                    f"keep both ends within +-{MAX_RANGE:g}, e.g. {key} = {eg}",
+                )  # fmt: skip
             kw[key] = (lo, hi)
     is_pose = all(tg.startswith("pose:") for tg in targets)
     if is_pose and "output" not in raw:

@@ -167,3 +167,20 @@ def test_keyboard_fader_box():
     dev.close()
     vals = [e.value for e in evs if e.control == "fader1"]
     assert len(vals) >= 10 and np.all(np.diff(vals) > 0)
+
+
+def test_a_non_finite_value_survives_a_json_round_trip_flagged():
+    import json
+    import math
+
+    from devices.events import ControlEvent
+
+    for value in (float("nan"), float("inf"), float("-inf")):
+        ev = ControlEvent("sim", "fader1", value, 1.5, "continuous")
+        d = ev.to_json()
+        text = json.dumps(d, allow_nan=False)  # strict JSON: no NaN literal
+        back = ControlEvent.from_json(json.loads(text))
+        assert d["value"] is None and d["nonfinite"] in ("nan", "inf", "-inf")
+        assert (math.isnan(back.value) and math.isnan(value)) or back.value == value
+        assert (back.device, back.control, back.t, back.kind) == ("sim", "fader1", 1.5, "continuous")
+    assert "nonfinite" not in ControlEvent("sim", "a", 0.25, 0.0).to_json()

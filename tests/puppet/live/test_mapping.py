@@ -65,6 +65,14 @@ BAD = [
     ('version = 1\n[[map]]\ncontrol="a"\ntarget="pc1"\ndevice=3', "map[0].device", "device name", ""),
     ('version = 1\n[[map]]\ncontrol="a"\ntarget="pc1"\ninput=[0]', "map[0].input", "two numbers", ""),
     ('version = 1\n[[map]]\ncontrol="a"\ntarget="pc1"\ninput=[1, 1]', "map[0].input", "empty", ""),
+    # a span that overflows: every frame would be NaN
+    (
+        'version = 1\n[[map]]\ncontrol="a"\ntarget="pc1"\noutput=[-1e308, 1e308]',
+        "map[0].output",
+        "usable",
+        "+-1e+06",
+    ),
+    ('version = 1\n[[map]]\ncontrol="a"\ntarget="pc1"\ninput=[0, 1e300]', "map[0].input", "usable", "[0.0, 1.0]"),
     ('version = 1\n[[map]]\ncontrol="a"\ntarget="pc1"\ncurve="log"', "map[0].curve", "unknown curve", ""),
     ('version = 1\n[[map]]\ncontrol="a"\ntarget="pc1"\ncurve="expo"\nexpo=-1', "map[0].expo", "positive", ""),
     ('version = 1\n[[map]]\ncontrol="a"\ntarget="pc1"\ncurve="points"', "map[0].points", "two [x, y]", ""),

@@ -69,6 +69,22 @@ def test_round_trip_is_bit_exact(tmp_path):
     assert load_take(path).coeffs.tobytes() == coeffs.tobytes()
 
 
+def test_a_non_finite_value_is_kept_flagged_and_never_aborts_a_take(tmp_path):
+    path = tmp_path / "nan.take"
+    w = JournalWriter(path, {"rate": 60.0}, K)
+    odd = [float("nan"), float("inf"), float("-inf")]
+    for i, v in enumerate(odd):
+        w.write_event(ControlEvent("replay:log", "fader1", v, i / 60.0))
+        c = np.zeros(K, np.float32)
+        c[0] = np.nan  # a coefficient the caller let through: stored as it is, bit for bit
+        w.write_frame((i + 1) / 60.0, c)
+    w.close({"frames": 3})
+    take, complete, _ = read_journal(path)
+    assert complete and take.n_frames == 3 and np.isnan(take.coeffs[:, 0]).all()
+    values = [e.value for e in take.events]
+    assert np.isnan(values[0]) and values[1:] == [float("inf"), float("-inf")]
+
+
 def test_an_existing_file_is_never_overwritten(tmp_path):
     path = tmp_path / "a.take"
     path.write_bytes(b"precious")
