@@ -13,6 +13,9 @@ from pathlib import Path
 
 import pytest
 
+# fitted models are cached per test session, not in the user's cache (subprocesses inherit the variable)
+os.environ.setdefault("FACEPUPPET_CACHE", __import__("tempfile").mkdtemp(prefix="facepuppet-cache-"))
+
 # A test is ``system`` when it uses one of these fixtures, directly or through another fixture ...
 SYSTEM_FIXTURES = {
     "xvfb": "an X server (Xvfb)",  # here

@@ -11,7 +11,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from puppet.capture.capture import Capture
 
@@ -97,6 +96,8 @@ def _interpolate(frames: np.ndarray, m: int, gaps: list[tuple[int, int]]) -> Non
     t = np.flatnonzero(valid)
     if len(t) < 2:
         return
+    from scipy.interpolate import CubicSpline  # here: importing scipy.interpolate costs a second at start-up
+
     spline = CubicSpline(t, frames[t, m], axis=0) if len(t) >= 4 else None
     for start, length in gaps:
         idx = np.arange(start, start + length)

@@ -17,10 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import RBFInterpolator
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from puppet.capture.clean import umeyama
 from puppet.face.model import FaceModel, ModelError
@@ -177,15 +175,21 @@ def bind_markers(
         scale, rot, shift = similarity_from_pairs(pairs, markers, names)
         candidates = largest_component(len(verts), faces) if len(faces) else np.arange(len(verts))
         aligned = verts[candidates] * scale @ rot.T + shift
+        from scipy.spatial import cKDTree  # here: scipy.spatial is slow to import
+
         _, nearest = cKDTree(aligned).query(markers)
         bound = candidates[nearest]
     if len(np.unique(bound)) != m:
         dup = [names[i] for i in range(m) if np.sum(bound == bound[i]) > 1]
         raise ValueError(f"several markers bound to one vertex ({', '.join(dup)}): give a correspondence")
     centres = verts[bound]
+    from scipy.interpolate import RBFInterpolator  # here: scipy.interpolate is slow to import
+
     rbf = RBFInterpolator(centres, np.eye(m), kernel="thin_plate_spline", degree=1)
     weights = rbf(verts)
     weights[bound] = np.eye(m)  # exact at the centres (the solve leaves ~1e-12 there)
+    from scipy.spatial import cKDTree  # here: scipy.spatial is slow to import
+
     dist, _ = cKDTree(centres).query(verts)
     fall = _falloff(dist * scale, rigid_from, rigid_to)
     weights *= fall[:, None]

@@ -46,10 +46,12 @@ def _one_blas_thread():
 
 
 def chi_quantile(k: int, p: float = 0.9973) -> float:
-    """Radius of the ball holding fraction ``p`` of a k-dimensional standard normal (the 3-sigma analogue)."""
-    from scipy.stats import chi2
+    """Radius of the ball holding fraction ``p`` of a k-dimensional standard normal (the 3-sigma analogue): the
+    square root of the chi-square quantile, ``2 P^-1(k/2, p)`` (scipy.special's inverse regularised gamma, the same
+    numbers as ``scipy.stats.chi2.ppf`` without the second scipy.stats takes to import)."""
+    from scipy.special import gammaincinv
 
-    return float(np.sqrt(chi2.ppf(p, k)))
+    return float(np.sqrt(2.0 * gammaincinv(k / 2.0, p)))
 
 
 def _flip_signs(components: np.ndarray) -> np.ndarray:

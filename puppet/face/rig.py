@@ -28,7 +28,6 @@ from pathlib import Path
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import cKDTree
 
 from puppet.capture.clean import umeyama
 from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout
@@ -443,6 +442,8 @@ def derive_layout_correspondence(rig: FaceRig, layout: FaceLayout = DEFAULT_LAYO
         "EYE_UPPER": _surface_path(graph, [int(lm[i]) for i in (42, 43, 44, 45)]),
         "EYE_LOWER": _surface_path(graph, [int(lm[i]) for i in (45, 46, 47, 42)]),
     }
+    from scipy.spatial import cKDTree  # here: scipy.spatial is slow to import
+
     face_tree = cKDTree(pts[face])
 
     def nearest(candidates: np.ndarray, p: np.ndarray) -> int:

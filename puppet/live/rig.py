@@ -143,7 +143,8 @@ def default_devices() -> tuple[list[str], Path | None, str]:
     else the keyboard. Returns (specs, mapping path, a sentence saying what was chosen)."""
     from devices import list_devices
 
-    found, _ = list_devices()
+    # only the kinds a default can be: a serial port, OSC or a virtual port is named with --device
+    found, _ = list_devices(["midi", "gamepad", "hid"])
     for info in found:
         if info.scheme in ("keyboard", "sim", "replay", "osc"):
             continue

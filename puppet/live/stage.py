@@ -33,7 +33,11 @@ class Stage:
     @functools.cached_property
     def new_face(self) -> FaceModel:
         """The face on the right: the one given, else the default for the model (:func:`default_new_face`)."""
-        return self.given_face if self.given_face is not None else default_new_face(self.model)
+        if self.given_face is not None:
+            return self.given_face
+        from puppet.live.fitcache import cached_face
+
+        return cached_face(self.model, lambda: default_new_face(self.model))
 
 
 def _fit(cap):
@@ -100,9 +104,14 @@ def open_stage(
         else:
             sc = np.zeros((1, fm.k))
     else:
-        cap = read_capture(cap_path, capture_format)
-        fm, sc = _fit(cap)
-        rate, head = cap.rate, getattr(cap, "head", None)
+        from puppet.live.fitcache import cached_fit
+
+        def fit():
+            cap = read_capture(cap_path, capture_format)
+            fm, sc = _fit(cap)
+            return fm, sc, cap.rate, getattr(cap, "head", None)
+
+        fm, sc, rate, head = cached_fit(cap_path, capture_format, fit)
     if face:
         new = FaceModel.load(face, what="face")
         if is_mesh_face(new) and not faces_match(new, fm):

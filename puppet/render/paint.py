@@ -109,12 +109,15 @@ def _smoothstep(e0: float | np.ndarray, e1: float | np.ndarray, x: np.ndarray) -
 
 def _polyline_distance(q: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Distance from points q (..., 2) to the polyline through ``pts`` (n, 2)."""
-    d = np.full(q.shape[:-1], np.inf)
-    for a, b in zip(pts[:-1], pts[1:], strict=True):
-        ab = b - a
-        h = np.clip(((q - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
-        d = np.minimum(d, np.linalg.norm(q - a - h[..., None] * ab, axis=-1))
-    return d
+    qx, qy = q[..., 0], q[..., 1]
+    d2 = np.full(q.shape[:-1], np.inf)
+    for (ax, ay), (bx, by) in zip(pts[:-1].tolist(), pts[1:].tolist(), strict=True):
+        abx, aby = bx - ax, by - ay
+        px, py = qx - ax, qy - ay
+        h = np.clip((px * abx + py * aby) * (1.0 / max(abx * abx + aby * aby, 1e-12)), 0.0, 1.0)
+        ex, ey = px - h * abx, py - h * aby
+        np.minimum(d2, ex * ex + ey * ey, out=d2)
+    return np.sqrt(d2)
 
 
 def _side_points(mesh: FaceMesh, region: str, midline: bool = False) -> np.ndarray:
