@@ -68,6 +68,10 @@ def test_the_message_carries_file_line_and_fix():
             "bytes.toml:2: not a text file",
         ),
         (["analyze", "{tmp}/bytes.toml", "--format", "trc"], "bytes.toml:2: not a text file"),
+        (["anlyze"], "unknown command 'anlyze'; did you mean 'analyze'?"),
+        (["preform", "--headless"], "did you mean 'perform'?"),
+        (["xyzzy"], "the commands are analyze, analyse, convert"),
+        (["analyse", "{tmp}/nosuch.trc"], "no such file"),  # the British spelling is the same command
     ],
 )
 def test_the_cli_turns_every_error_into_one_line_and_exit_2(argv, says, tmp_path, capsys):

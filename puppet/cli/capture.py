@@ -187,7 +187,9 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 def add_commands(sub) -> None:
     """Register this group's subcommands."""
-    a = sub.add_parser("analyze", help="fit the PCA face of a capture and say what each component does")
+    a = sub.add_parser(
+        "analyze", aliases=["analyse"], help="fit the PCA face of a capture and say what each component does"
+    )
     a.add_argument("file", nargs="?", help="capture file (default: the embedded synthetic capture)")
     a.add_argument("-o", "--output", metavar="MODEL.npz", help="write the face model")
     a.add_argument("--plot", metavar="PNG", help="scree plot and leading components drawn on the mean face")

@@ -22,9 +22,28 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _commands(parser: argparse.ArgumentParser) -> list[str]:
+    """Every subcommand name (aliases included)."""
+    for action in parser._actions:  # noqa: SLF001 - argparse keeps its subparsers here
+        if isinstance(action, argparse._SubParsersAction):  # noqa: SLF001
+            return list(action.choices)
+    return []
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``facepuppet`` script."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and not argv[0].startswith("-"):
+        names = _commands(parser)
+        if argv[0] not in names:
+            import difflib
+
+            near = difflib.get_close_matches(argv[0], names, n=1, cutoff=0.6)
+            hint = f"; did you mean {near[0]!r}?" if near else f"; the commands are {', '.join(names)}"
+            print(f"facepuppet: error: unknown command {argv[0]!r}{hint}", file=sys.stderr)
+            return 2
+    args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except FacepuppetError as exc:
