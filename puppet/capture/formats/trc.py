@@ -51,9 +51,12 @@ def _number(path: str | Path, header: dict[str, str], key: str, line: int) -> fl
     if not value:
         return None
     try:
-        return float(value)
+        number = float(value)
     except ValueError:
         raise CaptureError(path, f"{key} is not a number: {value!r}", line) from None
+    if not np.isfinite(number):
+        raise CaptureError(path, f"{key} is not a finite number: {value!r}", line)
+    return number
 
 
 def read(path: str | Path) -> Capture:
@@ -65,11 +68,12 @@ def read(path: str | Path) -> Capture:
             raise CaptureError(path, f"header cut off: missing the {what} line", index + 1)
         return lines[index]
 
-    first = _fields(need(0, "PathFileType"))
+    first = need(0, "PathFileType").split()
     if not first or first[0] != "PathFileType":
         raise CaptureError(path, "not a TRC file: the first line does not start with PathFileType", 1)
-    keys = _fields(need(1, "DataRate/CameraRate/NumFrames/... keys"))
-    values = _fields(need(2, "DataRate/CameraRate/NumFrames/... values"))
+    # keys and values are single words: split on any run of whitespace (OpenSim writes double tabs here)
+    keys = need(1, "DataRate/CameraRate/NumFrames/... keys").split()
+    values = need(2, "DataRate/CameraRate/NumFrames/... values").split()
     if "DataRate" not in keys:
         raise CaptureError(path, "header line 2 has no DataRate key", 2)
     if len(values) < len(keys):
@@ -139,7 +143,12 @@ def read(path: str | Path) -> Capture:
 
 
 def _value(x: float) -> str:
-    return "" if x != x else repr(x)
+    """A coordinate with at most 6 decimals (a micrometre in mm: what capture software writes), trailing zeros
+    dropped; empty for a missing marker."""
+    if x != x:
+        return ""
+    text = f"{x:.6f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
 
 
 def write(capture: Capture, path: str | Path) -> None:
@@ -160,6 +169,7 @@ def write(capture: Capture, path: str | Path) -> None:
     ]
     times = capture.times.tolist()
     for i, row in enumerate(capture.flat().tolist()):
-        lines.append(f"{i + 1}\t{format_float(times[i])}\t" + "\t".join(map(_value, row)))
+        # a tab after the last value too, so a missing last marker still has its three fields (OpenSim counts)
+        lines.append(f"{i + 1}\t{_value(times[i])}\t" + "\t".join(map(_value, row)) + "\t")
     with open(path, "w", encoding="utf-8", newline="") as fh:
         fh.write("\n".join(lines) + "\n")

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from puppet.capture.capture import Capture
+from puppet.capture.capture import Capture, CaptureError
 from puppet.capture.formats import read_capture, write_capture
 from puppet.capture.formats.text import rate_from_times
 
@@ -78,6 +78,38 @@ def test_trc_cortex_style_file(tmp_path):
     assert any("NumFrames says 5" in w and "4 frames" in w for w in cap.meta["warnings"])
     np.testing.assert_array_equal(cap.meta["frame_numbers"], [101, 102, 103, 104])
     assert cap.meta["trc"]["OrigDataStartFrame"] == "101"
+
+
+OPENSIM_TRC = (
+    "PathFileType  4\t(X/Y/Z)\tmotion_capture_walk.trc\n"
+    "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n"
+    "60.00\t\t60.00\t\t3\t\t2\t\tmm\t\t60.00\t\t1\t\t3\n"
+    "Frame#\tTime\tR.ASIS\t\t\tL.ASIS\t\t\t\n"
+    "\t\tX1\tY1\tZ1\tX2\tY2\tZ2\t\n"
+    "\n"
+    "1\t0.000000\t1.0\t2.0\t3.0\t4.0\t5.0\t6.0\t\n"
+    "2\t0.016667\t1.5\t2.5\t3.5\t\t\t\t\n"
+    "3\t0.033333\t1.7\t2.7\t3.7\t4.7\t5.7\t6.7\n"
+)
+
+
+def test_trc_as_opensim_writes_it(tmp_path):
+    # spaces after PathFileType, double tabs in the values line, trailing tabs, a missing last marker
+    path = tmp_path / "walk.trc"
+    path.write_text(OPENSIM_TRC)
+    cap = read_capture(path)
+    assert cap.names == ["R.ASIS", "L.ASIS"] and cap.units == "mm" and cap.rate == 60.0 and cap.n_frames == 3
+    assert cap.missing.tolist() == [[False, False], [False, True], [False, False]]
+    np.testing.assert_allclose(cap.frames[2, 1], [4.7, 5.7, 6.7])
+    assert "warnings" not in cap.meta
+
+
+def test_a_trc_header_number_that_is_not_finite_is_refused(tmp_path):
+    path = tmp_path / "inf.trc"
+    path.write_text(OPENSIM_TRC.replace("3\t\t2\t\tmm", "3\t\tinf\t\tmm"))
+    with pytest.raises(CaptureError, match="NumMarkers is not a finite number") as info:
+        read_capture(path)
+    assert str(path) in str(info.value) and ":3:" in str(info.value)
 
 
 def test_trc_without_blank_line_and_lf(tmp_path):
@@ -261,3 +293,25 @@ def test_real_mediapipe_track_mouth_moves():
     assert opening.max() - opening.min() > 1.0  # px: the speaker opens and closes the mouth
     assert opening.std() > 0.2
     assert read_capture(files[0]).meta["csv_dialect"] == "landmarks"
+
+
+def test_opensim_reads_every_trc_we_write_gaps_included(tmp_path):
+    opensim = pytest.importorskip("opensim")
+    rng = np.random.default_rng(5)
+    frames = rng.normal(0, 50, (20, 4, 3))
+    frames[3, 1] = np.nan  # a gap in the middle
+    frames[5:8, 3] = np.nan  # the last marker missing: the row's last fields are empty
+    frames[10] = np.nan  # a frame with nothing
+    cap = Capture(frames, ["RASI", "LASI", "RPSI", "LPSI"], rate=100.0, units="mm")
+    path = tmp_path / "ours.trc"
+    write_capture(cap, path)
+    table = opensim.TimeSeriesTableVec3(str(path))
+    assert table.getNumRows() == 20 and list(table.getColumnLabels()) == cap.names
+    assert float(table.getTableMetaDataAsString("DataRate")) == 100.0
+    got = np.array(
+        [[[table.getRowAtIndex(i)[j][a] for a in range(3)] for j in range(4)] for i in range(20)], dtype=np.float64
+    )
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(frames))
+    np.testing.assert_allclose(got, frames, atol=1e-6, equal_nan=True)
+    times = np.array(table.getIndependentColumn())
+    np.testing.assert_allclose(times, np.arange(20) / 100.0, atol=1e-6)

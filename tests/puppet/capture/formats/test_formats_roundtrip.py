@@ -109,8 +109,9 @@ def test_trc_layout_follows_motion_analysis(tmp_path, random_capture):
     assert lines[4] == "\t\tX1\tY1\tZ1\tX2\tY2\tZ2"
     assert lines[5] == ""
     row = lines[7].split("\t")
-    assert row[:2] == ["2", repr(1 / 60)]
-    assert row[5:] == ["", "", ""]
+    assert row[:2] == ["2", "0.016667"]  # at most 6 decimals
+    assert row[5:] == ["", "", "", ""]  # the missing last marker keeps its three fields: a tab ends every row
+    assert all(len(f.partition(".")[2]) <= 6 for line in lines[6:] for f in line.split("\t"))
 
 
 def test_formats_registry():
