@@ -78,6 +78,10 @@ _CRC = struct.Struct("<I")
 _FRAME_HEAD = struct.Struct("<BId")  # tag, length, time: a frame record's first 13 bytes
 _TRAILER = struct.Struct("<Q4s")
 DEFAULT_FLUSH_INTERVAL = 0.05
+MAX_K = 4096
+"""The most components a take's header may claim (a forged header claiming more is refused before any read)."""
+MAX_JSON_RECORD = 1 << 20
+"""The longest event or close record the reader takes as one (a longer length is damage, not a record)."""
 
 
 class JournalError(CaptureError):
@@ -365,20 +369,31 @@ class JournalReport:
     trailing_bytes: int = 0
     event_frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     close: dict | None = None
+    skipped: list[tuple[int, int, str]] = field(default_factory=list)
+    """The damaged stretches read past in the middle of the file: (byte offset, bytes, why), each ended by the
+    next record whose length and checksum hold; every record after one is kept."""
+    spans: list[tuple[int, int]] = field(default_factory=list)
+    """(start, end) of each record kept after the header, in file order (a recovery copies them byte for byte)."""
 
     @property
     def dropped_bytes(self) -> int:
-        return self.file_bytes - self.valid_bytes
+        return sum(n for _, n, _ in self.skipped) + (self.file_bytes - self.valid_bytes)
 
     def __str__(self) -> str:
         state = "complete" if self.complete else "unfinished"
         text = f"{self.path}: {state}, {self.frames} frames, {self.events} events"
+        if self.skipped:
+            where = ", ".join(f"{n} at byte {at}" for at, n, _ in self.skipped[:3])
+            more = f" and {len(self.skipped) - 3} more" if len(self.skipped) > 3 else ""
+            text += f"; skipped {len(self.skipped)} damaged stretch(es) ({where}{more} bytes)"
         if self.problem:
-            text += f"; {self.problem} ({self.dropped_bytes} bytes dropped)"
+            text += f"; {self.problem} ({self.file_bytes - self.valid_bytes} bytes dropped)"
         return text
 
 
 def _parse_header(path: Path, data: bytes | memoryview) -> tuple[dict, int]:
+    if not len(data):
+        raise JournalError(path, "is empty (0 bytes: never written, a full disk?); nothing to recover")
     if bytes(data[: len(MAGIC)]) != MAGIC:
         raise JournalError(path, "not a facepuppet take (it does not start with the FPTAKE signature)")
     pos = len(MAGIC)
@@ -390,8 +405,18 @@ def _parse_header(path: Path, data: bytes | memoryview) -> tuple[dict, int]:
         raise JournalError(path, "the header is torn or missing; nothing to recover", pos)
     if zlib.crc32(data[pos:end]) != _CRC.unpack_from(data, end)[0]:
         raise JournalError(path, "the header fails its checksum; nothing to recover", pos)
-    header = json.loads(bytes(data[pos + _REC.size : end]))
-    version = int(header.get("version", 0))
+    try:
+        header = json.loads(bytes(data[pos + _REC.size : end]))
+        if not isinstance(header, dict):
+            raise ValueError("the header is not a JSON object")
+        version = int(header.get("version", 0))
+        k = header.get("k")
+        if isinstance(k, bool) or not isinstance(k, int) or not 0 < k <= MAX_K:
+            raise ValueError(f"k must be a component count 1..{MAX_K}, got {k!r}")
+        if not isinstance(header.get("metadata", {}), dict):
+            raise ValueError("its metadata is not a JSON object")
+    except (ValueError, TypeError, UnicodeDecodeError) as exc:
+        raise JournalError(path, f"the header is not a take's header ({exc}); nothing to recover", pos) from None
     if version > JOURNAL_VERSION:
         raise JournalError(
             path, f"take format version {version} is newer than this facepuppet reads ({JOURNAL_VERSION}); upgrade"
@@ -437,34 +462,46 @@ def read_journal(path: str | Path) -> tuple[Take, bool, JournalReport]:
     trailing = 0
     data_end = pos
     unpack_rec, unpack_crc, crc32 = _REC.unpack_from, _CRC.unpack_from, zlib.crc32
+    skipped: list[tuple[int, int, str]] = []
+    spans: list[tuple[int, int]] = []
     while pos < size:
+        why = None
         if size - pos < _REC.size + _CRC.size:
-            problem = f"a torn record at byte {pos}"
-            break
-        tag, n = unpack_rec(data, pos)
-        end = pos + _REC.size + n
-        if end + _CRC.size > size:
-            problem = (
-                f"a torn record at byte {pos} (it needs {end + _CRC.size - pos} bytes, {size - pos} are left)"
-            )
-            break
-        if crc32(mv[pos:end]) != unpack_crc(data, end)[0]:
-            problem = f"a record at byte {pos} fails its checksum"
-            break
+            why = f"a torn record at byte {pos}"
+        else:
+            tag, n = unpack_rec(data, pos)
+            end = pos + _REC.size + n
+            if end + _CRC.size > size:
+                why = f"a torn record at byte {pos} (it needs {end + _CRC.size - pos} bytes, {size - pos} left)"
+            elif crc32(mv[pos:end]) != unpack_crc(data, end)[0]:
+                why = f"a record at byte {pos} fails its checksum"
+            elif tag == TAG_FRAME and n != payload:
+                why = f"a frame at byte {pos} has {n} bytes, not {payload}"
+            elif tag not in (TAG_FRAME, TAG_EVENT, TAG_CLOSE):
+                why = f"an unknown record {bytes([tag])!r} at byte {pos}"
+            elif tag == TAG_EVENT:
+                try:
+                    event = ControlEvent.from_json(json.loads(mv[pos + _REC.size : end].tobytes()))
+                except (ValueError, KeyError, TypeError):
+                    why = f"an event at byte {pos} is not valid JSON"
+        if why is not None:
+            # damage in the middle: read on from the next record whose length and checksum hold
+            nxt = _next_record(data, pos + 1, payload)
+            if nxt is None:
+                problem = why
+                break
+            skipped.append((pos, nxt - pos, why))
+            pos = data_end = nxt
+            continue
         body = pos + _REC.size
         if tag == TAG_FRAME:
-            if n != payload:
-                problem = f"a frame at byte {pos} has {n} bytes, not {payload}"
-                break
             times.append(data[body : body + 8])
             coeffs.append(data[body + 8 : end])
+            spans.append((pos, end + _CRC.size))
         elif tag == TAG_EVENT:
-            try:
-                events.append(ControlEvent.from_json(json.loads(mv[body:end].tobytes())))
-            except (ValueError, KeyError, TypeError):
-                problem = f"an event at byte {pos} is not valid JSON"
-                break
+            events.append(event)
             event_frames.append(len(times))
+            spans.append((pos, end + _CRC.size))
         elif tag == TAG_CLOSE:
             tpos = end + _CRC.size
             if size - tpos < _TRAILER.size:
@@ -486,9 +523,6 @@ def read_journal(path: str | Path) -> tuple[Take, bool, JournalReport]:
             if trailing:
                 problem = f"{trailing} bytes of garbage after the trailer"
             break
-        else:
-            problem = f"an unknown record {bytes([tag])!r} at byte {pos}"
-            break
         pos = end + _CRC.size
         data_end = pos
     valid = pos if not complete else size - trailing
@@ -503,9 +537,30 @@ def read_journal(path: str | Path) -> tuple[Take, bool, JournalReport]:
     take = Take(t, c, events, metadata)
     report = JournalReport(
         str(path), int(header.get("version", 0)), len(times), len(events), complete, size, valid, data_end,
-        problem, trailing, np.asarray(event_frames, dtype=np.int64), close,
+        problem, trailing, np.asarray(event_frames, dtype=np.int64), close, skipped, spans,
     )  # fmt: skip
     return take, complete, report
+
+
+def _next_record(data: bytes, start: int, payload: int) -> int | None:
+    """The offset of the first record at or after ``start`` whose tag, length and CRC all hold (a frame's
+    length must be the take's), or None: where reading resumes after damage."""
+    size = len(data)
+    frame = bytes([TAG_FRAME]) + _CRC.pack(payload)  # a frame record's tag and length, as on disk
+    q = start
+    while q < size:
+        hits = [i for i in (data.find(frame, q), data.find(b"E", q), data.find(b"C", q)) if i >= 0]
+        if not hits:
+            return None
+        i = min(hits)
+        if size - i >= _REC.size + _CRC.size:
+            tag, n = _REC.unpack_from(data, i)
+            ok = n == payload if tag == TAG_FRAME else n <= MAX_JSON_RECORD
+            end = i + _REC.size + n
+            if ok and end + _CRC.size <= size and zlib.crc32(data[i:end]) == _CRC.unpack_from(data, end)[0]:
+                return i
+        q = i + 1
+    return None
 
 
 def load_take(path: str | Path, allow_unfinished: bool = False) -> Take:
@@ -575,20 +630,25 @@ def is_recording(path: str | Path) -> bool:
 
 
 # ---- writing finished takes and recovering crashed ones -------------------------------------------------
-def _replace(path: Path, data_parts: list[bytes | memoryview]) -> None:
-    """Write ``data_parts`` to a temporary file beside ``path``, fsync, and rename it over ``path``."""
-    tmp = path.with_name(path.name + ".tmp")
-    with contextlib.suppress(FileNotFoundError):
-        tmp.unlink()
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o644)
+def _finish_in_place(path: Path, keep: int, tail: list[bytes | memoryview]) -> None:
+    """Cut ``path`` to its first ``keep`` bytes (every valid record) and append ``tail`` (a close record and the
+    trailer), then fsync: a few hundred bytes, where copying the take would need room for all of it."""
     try:
-        for part in data_parts:
+        fd = os.open(path, os.O_RDWR | getattr(os, "O_BINARY", 0))
+    except OSError as exc:
+        raise JournalError(path, f"cannot open it to finish it ({exc.strerror or exc})") from None
+    try:
+        os.ftruncate(fd, keep)
+        os.lseek(fd, keep, os.SEEK_SET)
+        for part in tail:
             _write_all(fd, part)
         os.fsync(fd)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.ftruncate(fd, keep)  # as it was, less only the torn bytes that held no record
+        raise JournalError(path, f"could not finish it ({exc.strerror or exc})") from None
     finally:
         os.close(fd)
-    os.replace(tmp, path)
-    _sync_dir(path)
 
 
 def write_take(take: Take, path: str | Path, summary: dict | None = None) -> Path:
@@ -645,15 +705,58 @@ class RecoveryReport:
         return text
 
 
+def recovered_path(path: str | Path) -> Path:
+    """Where the recovery of a take with damage in its middle goes: beside it, ``<name>.recovered.take``."""
+    path = Path(path)
+    return path.with_name(path.stem + ".recovered" + path.suffix)
+
+
+def _write_recovered(path: Path, out: Path, data: bytes, report: JournalReport, close: dict) -> None:
+    """Copy the header and every kept record of ``data`` byte for byte into a new take at ``out``, closed with
+    ``close``; a partial file is removed when the disk refuses (the original is never touched)."""
+    header_end = report.spans[0][0] if report.spans else report.data_end
+    if report.skipped and (not report.spans or report.skipped[0][0] < header_end):
+        header_end = report.skipped[0][0]
+    tmp = out.with_name(out.name + ".tmp")
+    with contextlib.suppress(FileNotFoundError):
+        tmp.unlink()
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o644)
+        try:
+            mv = memoryview(data)
+            _write_all(fd, mv[:header_end])
+            offset = header_end
+            for a, b in report.spans:
+                _write_all(fd, mv[a:b])
+                offset += b - a
+            _write_all(fd, _record(TAG_CLOSE, _json_bytes(close)) + _TRAILER.pack(offset, TRAILER_MAGIC))
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, out)
+        _sync_dir(out)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise JournalError(
+            path, f"could not write the recovered take {out.name} ({exc.strerror or exc})"
+        ) from None
+
+
 def recover_journal(path: str | Path) -> tuple[Take, RecoveryReport]:
-    """Make a crashed take finished: keep every valid record bit for bit, drop a torn tail, append a close
-    record noting the recovery, and replace the file atomically. A complete take is left as it is."""
+    """Make a crashed take finished, keeping every record that passes its checksum, bit for bit.
+
+    A take that only lost its tail (the usual crash) is finished in place: the torn bytes, which hold no valid
+    record, are cut and a close record noting the recovery is appended (no copy of the take, so it works on a
+    full disk). A take with damage in its middle is read past it (:attr:`JournalReport.skipped`) and written
+    whole beside the original as :func:`recovered_path`, the original left as it is. A complete take is left
+    alone, and so is one whose recovered copy exists already."""
     path = Path(path)
     if is_recording(path):
         raise JournalError(path, "is being recorded now (a recorder holds it); stop that recorder first")
     take, complete, report = read_journal(path)
     last_t = float(take.times[-1]) if take.n_frames else None
-    if complete and not report.trailing_bytes:
+    if complete and not report.trailing_bytes and not report.skipped:
         return take, RecoveryReport(str(path), take.n_frames, len(take.events), True, 0, None, last_t)
     data = path.read_bytes()
     recovery = {
@@ -663,6 +766,28 @@ def recover_journal(path: str | Path) -> tuple[Take, RecoveryReport]:
         "problem": report.problem,
         "recovered": _now_iso(),
     }
+    if report.skipped:
+        recovery["skipped"] = [{"byte": at, "bytes": n, "why": why} for at, n, why in report.skipped]
+        out = recovered_path(path)
+        if not out.exists():
+            close = {
+                "frames": report.frames,
+                "events": report.events,
+                "last_t": last_t,
+                "closed": _now_iso(),
+                "summary": dict((report.close or {}).get("summary") or {}),
+                "recovery": recovery,
+            }
+            _write_recovered(path, out, data, report, close)
+        again, ok, _ = read_journal(out)
+        if not ok:
+            raise JournalError(out, "the recovered take beside the damaged one does not read back whole")
+        problem = "; ".join(why for _, _, why in report.skipped[:3]) + (
+            f"; {report.problem}" if report.problem else ""
+        )
+        return again, RecoveryReport(
+            str(out), again.n_frames, len(again.events), False, report.dropped_bytes, problem, last_t
+        )
     if complete:  # only garbage after a good trailer: cut it off
         parts: list[bytes | memoryview] = [memoryview(data)[: report.valid_bytes]]
     else:
@@ -678,7 +803,7 @@ def recover_journal(path: str | Path) -> tuple[Take, RecoveryReport]:
             memoryview(data)[: report.valid_bytes],
             _record(TAG_CLOSE, _json_bytes(close)) + _TRAILER.pack(report.valid_bytes, TRAILER_MAGIC),
         ]
-    _replace(path, parts)
+    _finish_in_place(path, report.valid_bytes, parts[1:])
     again, ok, _ = read_journal(path)
     if not ok or again.n_frames != take.n_frames:  # pragma: no cover - a failing disk
         raise JournalError(path, "the recovered take did not read back whole")

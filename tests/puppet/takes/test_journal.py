@@ -205,3 +205,114 @@ def test_write_take_round_trips_an_in_memory_take(tmp_path):
     assert back.events == evs and list(report.event_frames) == [10, 50]
     write_take(back, out)  # over itself, atomically
     assert read_journal(out)[0].coeffs.tobytes() == coeffs.tobytes()
+
+
+def crashed(path, n: int, **kw):
+    """A take whose recorder died: written, then cut before its close record (no lock left behind)."""
+    out = write(path, n=n, **kw)
+    path.write_bytes(path.read_bytes()[: read_journal(path)[2].data_end])
+    return out
+
+
+def _frame_offsets(path) -> list[int]:
+    """Byte offsets of each frame record of a take."""
+    _, _, report = read_journal(path)
+    data = path.read_bytes()
+    return [a for a, _ in report.spans if data[a] == ord("F")]
+
+
+def test_a_flipped_byte_costs_only_its_own_frame_and_recovery_writes_beside(tmp_path):
+    path = tmp_path / "a.take"
+    times, coeffs, (_, events) = crashed(path, n=300)
+    original = path.read_bytes()
+    at = _frame_offsets(path)[100]
+    damaged = bytearray(original)
+    damaged[at + 20] ^= 0x40  # inside frame 100's coefficients
+    path.write_bytes(bytes(damaged))
+    take, complete, report = read_journal(path)
+    keep = np.r_[0:100, 101:300]
+    assert not complete and take.n_frames == 299 and len(report.skipped) == 1
+    assert take.coeffs.tobytes() == coeffs[keep].tobytes() and take.times.tobytes() == times[keep].tobytes()
+    assert len(take.events) == len(events)  # every event passed its checksum: all kept
+    assert "skipped 1 damaged stretch" in str(report)
+    before = path.read_bytes()
+    again, rep = recover_journal(path)
+    out = tmp_path / "a.recovered.take"
+    assert path.read_bytes() == before  # the original is never altered
+    assert rep.path == str(out) and rep.frames == 299 and "checksum" in rep.problem
+    back, ok, r2 = read_journal(out)
+    assert ok and r2.problem is None and not r2.skipped
+    assert back.coeffs.tobytes() == coeffs[keep].tobytes() and back.events == take.events
+    assert back.metadata["recovery"]["skipped"][0]["byte"] == at
+    assert recover_journal(path)[1].path == str(out)  # again: the copy beside is what it gives, made once
+
+
+def test_nineteen_single_flips_cost_nineteen_frames(tmp_path):
+    path = tmp_path / "a.take"
+    _, coeffs, _ = write(path, n=600, events_every=1000)
+    offsets = _frame_offsets(path)
+    damaged = bytearray(path.read_bytes())
+    rng = np.random.default_rng(3)
+    hit = sorted(rng.choice(np.arange(1, 599), size=19, replace=False))
+    for f in hit:
+        damaged[offsets[f] + int(rng.integers(0, FRAME_BYTES))] ^= 1 << int(rng.integers(0, 8))
+    path.write_bytes(bytes(damaged))
+    take, complete, report = read_journal(path)
+    # each flip costs its own frame (two damaged frames side by side are one stretch read past)
+    assert complete and take.n_frames == 600 - 19 and 15 <= len(report.skipped) <= 19
+    assert take.coeffs.tobytes() == np.delete(coeffs, hit, axis=0).tobytes()
+
+
+@pytest.mark.parametrize(
+    "header, says",
+    [
+        (b"[1, 2]", "not a JSON object"),
+        (b'{"format": "facepuppet-take", "version": 1, "k": -1}', "k must be"),
+        (b'{"format": "facepuppet-take", "version": 1, "k": "six"}', "k must be"),
+        (b'{"format": "facepuppet-take", "version": 1, "k": 100000000000}', "k must be"),
+        (b'{"version": 1, "k": 6, "metadata": [1]}', "metadata"),
+        (b"\xff\xfe not json", "not a take's header"),
+    ],
+)
+def test_a_forged_header_is_a_clean_error(tmp_path, header, says):
+    import struct
+    import zlib
+
+    rec = struct.pack("<BI", ord("H"), len(header)) + header
+    path = tmp_path / "forged.take"
+    path.write_bytes(b"FPTAKE\r\n" + rec + struct.pack("<I", zlib.crc32(rec)))
+    with pytest.raises(JournalError, match=says) as info:
+        read_journal(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_an_empty_or_foreign_file_in_the_library_is_skipped_and_the_rest_recovered(tmp_path, capsys):
+    from puppet.cli.main import main
+
+    lib = tmp_path / "takes"
+    lib.mkdir()
+    take = lib / "s01_sh01_t001.take"
+    crashed(take, n=50)
+    (lib / "s01_sh01_t002.take").write_bytes(b"")
+    (lib / "s01_sh01_t003.take").write_bytes(b"a text file, not a take\n")
+    assert main(["recover", "--library", str(lib)]) == 0
+    out = capsys.readouterr().out
+    assert "50 frames" in out and "is empty" in out and "not a facepuppet take" in out
+    assert is_complete(take)
+
+
+def test_a_take_that_cannot_be_finished_is_left_as_it_was(tmp_path):
+    import os
+
+    path = tmp_path / "a.take"
+    crashed(path, n=40)
+    before = path.read_bytes()
+    os.chmod(path, 0o444)
+    try:
+        if os.access(path, os.W_OK):  # running as root: permissions do not stop a write
+            pytest.skip("root can write a read-only file")
+        with pytest.raises(JournalError, match="cannot open it to finish it"):
+            recover_journal(path)
+    finally:
+        os.chmod(path, 0o644)
+    assert path.read_bytes() == before
