@@ -68,11 +68,31 @@ BACKENDS: dict[str, str] = {
     "hid": "devices.hid_device",
     "serial": "devices.serial_device",
     "osc": "devices.osc",
+    "vmc": "devices.vmc",
     "sim": "devices.sim",
     "keyboard": "devices.sim",
     "replay": "devices.replay",
 }
 """The one registry of device schemes: each spec scheme and the backend module that opens it."""
+
+
+def split_host_port(target: str, default_host: str = "127.0.0.1") -> tuple[str, str]:
+    """A network spec's target as ``(host, port text)``: ``HOST:PORT``, ``:PORT`` or ``PORT`` (the default host),
+    ``[::1]:PORT``, or a bare ``HOST`` (no port text). Pure text: each caller checks the port itself."""
+    target = target.strip().rstrip("/")
+    host, port_text = default_host, ""
+    if target.startswith("["):
+        inside, _, after = target[1:].partition("]")
+        host = inside or default_host
+        port_text = after.removeprefix(":")
+    elif target.isdigit():
+        port_text = target
+    elif target.count(":") == 1:
+        host_text, _, port_text = target.partition(":")
+        host = host_text or default_host
+    elif target:
+        host = target
+    return host, port_text
 
 
 def parse_spec(text: str) -> DeviceSpec:

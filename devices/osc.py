@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pythonosc.dispatcher import Dispatcher
 from pythonosc.osc_server import BlockingOSCUDPServer
 
-from devices.base import Device, DeviceDisconnected, DeviceError, DeviceInfo, DeviceSpec
+from devices.base import Device, DeviceDisconnected, DeviceError, DeviceInfo, DeviceSpec, split_host_port
 from devices.events import Clock, ControlEvent, EventQueue
 
 __all__ = [
@@ -51,25 +51,13 @@ MAX_BATCH = 256
 """Datagrams handled per read before the events go out, so that a flood cannot starve the queue."""
 
 
-def parse_address(spec: DeviceSpec) -> tuple[str, int]:
+def parse_address(spec: DeviceSpec, default_port: int = DEFAULT_PORT) -> tuple[str, int]:
     """The ``(host, port)`` a spec listens on: ``127.0.0.1:9000``, ``:9000`` or ``9000`` (host 127.0.0.1),
-    ``[::1]:9000``, a bare host (port 9000); a malformed port is a DeviceError.
+    ``[::1]:9000``, a bare host (port ``default_port``, 9000); a malformed port is a DeviceError.
     """
-    target = spec.target.strip().rstrip("/")
-    host, port_text = DEFAULT_HOST, ""
-    if target.startswith("["):
-        inside, _, after = target[1:].partition("]")
-        host = inside or DEFAULT_HOST
-        port_text = after.removeprefix(":")
-    elif target.isdigit():
-        port_text = target
-    elif target.count(":") == 1:
-        host_text, _, port_text = target.partition(":")
-        host = host_text or DEFAULT_HOST
-    elif target:
-        host = target
+    host, port_text = split_host_port(spec.target, DEFAULT_HOST)
     if not port_text:
-        return host, DEFAULT_PORT
+        return host, default_port
     if not port_text.isdigit() or int(port_text) > 65535:
         raise DeviceError(f"{spec.text}: {port_text!r} is not a UDP port (0..65535; 0 takes any free port)")
     return host, int(port_text)
@@ -152,12 +140,13 @@ class OscDevice(Device):
     """A UDP port receiving OSC messages, served on the base class's reader thread; close wakes it at once."""
 
     scheme = "osc"
+    default_port = DEFAULT_PORT
     poll_timeout = 0.5
     """Seconds one read waits for a datagram before the reader loop looks again (close does not wait for it)."""
 
     def __init__(self, spec: DeviceSpec, events: EventQueue, clock: Clock = time.monotonic):
         super().__init__(spec, events, clock, name=spec.param("name") or None)
-        self.host, self.requested_port = parse_address(spec)
+        self.host, self.requested_port = parse_address(spec, self.default_port)
         self.port = self.requested_port
         """The UDP port listened on: the bound one once open (also when the spec asked for port 0)."""
         self.stats = OscStats()

@@ -67,6 +67,29 @@ def read_user_text(
             return error(message, line)
         return (kind or FacepuppetError)(message, file=p, line=line)
 
+    data = read_user_bytes(p, what, error=error, missing=missing, kind=kind)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise fail("not a text file (invalid UTF-8)", data[: exc.start].count(b"\n") + 1) from None
+
+
+def read_user_bytes(
+    path: str | Path,
+    what: str,
+    error: Callable[[str, int | None], Exception] | None = None,
+    missing: str | None = None,
+    kind: type[FacepuppetError] | None = None,
+) -> bytes:
+    """The bytes of a file a user named, or the one-line error of :func:`read_user_text` (missing, a directory,
+    not a regular file, unreadable); for binary files such as C3D."""
+    p = Path(path)
+
+    def fail(message: str, line: int | None = None) -> Exception:
+        if error is not None:
+            return error(message, line)
+        return (kind or FacepuppetError)(message, file=p, line=line)
+
     try:
         mode = p.stat().st_mode
     except FileNotFoundError:
@@ -78,10 +101,6 @@ def read_user_text(
     if not stat.S_ISREG(mode):
         raise fail("is not a regular file (a pipe or a device?)")
     try:
-        data = p.read_bytes()
+        return p.read_bytes()
     except OSError as exc:
         raise fail(f"cannot read: {exc.strerror or exc}") from None
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise fail("not a text file (invalid UTF-8)", data[: exc.start].count(b"\n") + 1) from None

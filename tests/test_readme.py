@@ -16,7 +16,7 @@ README = (ROOT / "README.md").read_text(encoding="utf-8")
 def _subcommands() -> set[str]:
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    return set(sub.choices)
+    return {p.prog.split()[-1] for p in sub.choices.values()}  # each command once, by its own name (no aliases)
 
 
 def test_every_subcommand_has_a_row_in_the_command_table():

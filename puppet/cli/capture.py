@@ -13,6 +13,15 @@ from puppet.cli.common import console, stages
 from puppet.errors import UsageError
 
 
+def warn_capture(cap) -> None:
+    """Say on stderr, in one line, what the reader found inconsistent in the file and coped with."""
+    import sys
+
+    warnings = (getattr(cap, "meta", None) or {}).get("warnings") or []
+    if warnings:
+        print(f"facepuppet: warning: {cap.source}: {'; '.join(warnings)}", file=sys.stderr)
+
+
 def cmd_analyze(args: argparse.Namespace) -> int:
     """Fit the PCA face of a capture and report what each component does."""
     from rich.table import Table
@@ -27,6 +36,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     with stages(args.progress or size > 2_000_000, 4) as step:
         step("reading")
         cap = read_capture(path, args.format)
+        warn_capture(cap)
         if isinstance(cap, WeightCapture):
             step("fitting")
             return _analyze_rig(args, cap, path, con)
@@ -169,6 +179,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
     from puppet.capture.formats import read_capture, write_capture
 
     cap = read_capture(args.input, args.from_format)
+    warn_capture(cap)
     write_capture(cap, args.output, args.to_format)
     console().print(f"{args.input} -> {args.output}: {cap.n_frames} frames, {cap.n_markers} markers")
     return 0

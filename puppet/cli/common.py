@@ -13,10 +13,17 @@ from puppet.progress import progress
 
 
 def console():
-    """The console every command prints to (no syntax highlighting of numbers and paths)."""
+    """The console every command prints to (no syntax highlighting of numbers and paths). Printed to a file or a
+    pipe, lines are not wrapped (rich wraps at 80 columns mid-phrase) and tables get room (COLUMNS, or 160)."""
+    import os
+    import sys
+
     from rich.console import Console
 
-    return Console(highlight=False)
+    if sys.stdout.isatty():
+        return Console(highlight=False)
+    width = int(os.environ["COLUMNS"]) if os.environ.get("COLUMNS", "").isdigit() else 160
+    return Console(highlight=False, soft_wrap=True, width=width)
 
 
 @contextmanager
@@ -66,13 +73,27 @@ def add_stage_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", help="capture format when the extension does not say")
     p.add_argument("--size", type=size_arg, default=(1280, 720), help="pixels, WIDTHxHEIGHT (default 1280x720)")
     p.add_argument("--levels", type=int, default=3, help="surface subdivision level (default 3)")
+    p.add_argument(
+        "--character", metavar="AVATAR.glb",
+        help="your own character on the right (glTF .glb/.gltf or VRM with ARKit-named morph targets): the rig "
+        "weights drive its targets and the capture's head rotation turns its head",
+    )  # fmt: skip
 
 
 def stage_from(args: argparse.Namespace):
-    """The stage the session options name (``--capture``, ``--model``, ``--face``, ``--format``)."""
+    """The stage the session options name (``--capture``, ``--model``, ``--face``, ``--format``,
+    ``--character``); a character's missing ARKit shapes are said once, in one line on stderr."""
+    import sys
+
     from puppet.live.stage import open_stage
 
-    return open_stage(args.capture, args.model, args.face, args.format)
+    character = getattr(args, "character", None)
+    if character and getattr(args, "face", None):
+        raise UsageError("--character and --face both name the right-hand face: give one of them")
+    ses = open_stage(args.capture, args.model, args.face, args.format, character=character)
+    if ses.character is not None and ses.character.missing:
+        print(f"facepuppet: warning: {ses.character.missing_text()}", file=sys.stderr)
+    return ses
 
 
 def rig_from(args: argparse.Namespace, model):

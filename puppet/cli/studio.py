@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from puppet.cli.common import add_stage_args, coeff_arg, console, render_error, rig_from, stage_from
@@ -20,6 +22,8 @@ def cmd_render(args: argparse.Namespace) -> int:
     ses = stage_from(args)
     if args.window:
         return _render_window(args, ses, out)
+    if ses.character is not None:
+        return _render_character(args, ses, out)
     model = ses.model
     right = None if args.single else ses.new_face
     try:
@@ -27,7 +31,10 @@ def cmd_render(args: argparse.Namespace) -> int:
             if out.suffix.lower() == ".mp4":
                 frames = playback_frames(ses.scores, ses.rate, args.fps, args.seconds)
                 frames = model.clamp(frames)
-                render_video(studio, out, frames, fps=args.fps, mode=args.mode, markers=args.markers)
+                with _live_senders(args, ses, model) as send:
+                    render_video(
+                        studio, out, frames, fps=args.fps, mode=args.mode, markers=args.markers, on_frame=send
+                    )
                 console().print(
                     f"{out}: {len(frames)} frames at {args.fps:g} fps ({len(frames) / args.fps:.2f} s)"
                 )
@@ -46,6 +53,105 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextmanager
+def _live_senders(args: argparse.Namespace, ses, model) -> Iterator:
+    """``perform --headless --send``: yields ``send(i, coefficients)`` for the rendered frames (None without
+    ``--send``), which sends frame i with the capture's head and paces the video to real time, so that the
+    receivers see the performance at its speed."""
+    import time
+
+    from puppet.export.send import open_senders
+    from puppet.live.playback import playback_frames
+
+    senders = open_senders(getattr(args, "send", None) or (), model)
+    if not senders:
+        yield None
+        return
+    heads = None if ses.head is None else playback_frames(ses.head, ses.rate, args.fps, args.seconds)
+    con = console()
+    start = time.monotonic()
+
+    def send(i: int, c) -> None:
+        t = i / args.fps
+        wait = start + t - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        senders.send(t, c, None if heads is None else heads[min(i, len(heads) - 1)])
+        for err in senders.new_errors():
+            con.print(f"warning: {err}", style="yellow", markup=False, soft_wrap=True)
+
+    try:
+        yield send
+    finally:
+        senders.close()
+    for line in senders.summary():
+        con.print(f"sent: {line}", markup=False, soft_wrap=True)
+
+
+def _new_face(ses):
+    """The new face the window is given: none when a character takes the right side (the fox is not made)."""
+    return None if ses.character is not None else ses.new_face
+
+
+def _render_character(args: argparse.Namespace, ses, out: Path) -> int:
+    """A PNG or an MP4 of the captured face beside the performer's character (``--character``; alone with
+    ``--single``): each frame the character's targets take the rig weights and its head the capture's turn."""
+    import numpy as np
+
+    from puppet.live.playback import playback_frames
+    from puppet.render.offscreen import OffscreenStudio, RenderError
+
+    model, ch = ses.model, ses.character
+    single = bool(getattr(args, "single", False))
+    faces = {"left": ch.face} if single else {"left": model, "right": ch.face}
+
+    def draw(studio, c, head) -> np.ndarray:
+        weights, pose = ch.weights(c), ch.head_pose(head)
+        if single:
+            return studio.render(weights, args.mode, args.markers, poses=[pose])
+        return studio.render(c, args.mode, args.markers, right_coeffs=weights, poses=[None, pose])
+
+    try:
+        with OffscreenStudio(args.size, levels=args.levels, separate_cameras=True, **faces) as studio:
+            if out.suffix.lower() == ".mp4":
+                from puppet.export.video import VideoWriter
+                from puppet.progress import progress
+
+                frames = model.clamp(playback_frames(ses.scores, ses.rate, args.fps, args.seconds))
+                heads = None if ses.head is None else playback_frames(ses.head, ses.rate, args.fps, args.seconds)
+                with (
+                    _live_senders(args, ses, model) as send,
+                    VideoWriter(out, studio.size, args.fps) as writer,
+                    progress(len(frames), out.name, verb="rendering", unit="frames") as bar,
+                ):
+                    for i, c in enumerate(frames):
+                        writer.write(draw(studio, c, None if heads is None else heads[i]))
+                        if send is not None:
+                            send(i, c)
+                        bar.advance()
+                console().print(
+                    f"{out}: {len(frames)} frames at {args.fps:g} fps ({len(frames) / args.fps:.2f} s), "
+                    f"{Path(ch.source).name} playing {ch.k} ARKit shapes"
+                )
+            else:
+                from PIL import Image
+
+                if args.coeffs:
+                    c = coeff_arg(args.coeffs, model.k)
+                elif not 0 <= args.frame < len(ses.scores):
+                    raise UsageError(f"--frame {args.frame} is outside the capture (0..{len(ses.scores) - 1})")
+                else:
+                    c = ses.scores[args.frame]
+                c = model.clamp(c)
+                head = None if ses.head is None else ses.head[min(max(args.frame, 0), len(ses.head) - 1)]
+                Image.fromarray(draw(studio, c, head)).save(out, format="PNG")
+                weights = ", ".join(f"{n} {w:.2f}" for n, w in zip(ch.targets, ch.weights(c), strict=True))
+                console().print(f"{out}: {Path(ch.source).name}: {weights}", soft_wrap=True)
+    except RenderError as exc:
+        raise render_error(exc) from None
+    return 0
+
+
 def _render_window(args: argparse.Namespace, ses, out: Path) -> int:
     """The whole studio window (panel, both faces, status line) drawn offscreen to a PNG or an MP4."""
     from PIL import Image
@@ -55,8 +161,8 @@ def _render_window(args: argparse.Namespace, ses, out: Path) -> int:
 
     try:
         win = StudioWindow(
-            ses.model, ses.new_face, ses.scores, ses.rate, size=args.size, levels=args.levels, offscreen=True,
-            clock=lambda: 0.0,
+            ses.model, _new_face(ses), ses.scores, ses.rate, size=args.size, levels=args.levels, offscreen=True,
+            clock=lambda: 0.0, head=ses.head, character=ses.character,
         )  # fmt: skip
     except RenderError as exc:
         raise render_error(exc) from None
@@ -96,6 +202,10 @@ def cmd_perform(args: argparse.Namespace) -> int:
     if args.headless:
         if not args.output:
             raise UsageError("--headless renders to a file: give -o FILE.mp4")
+        from puppet.export.send import parse_send_spec
+
+        for spec in args.send or ():
+            parse_send_spec(spec)  # said before the model is fitted
         args.single = False
         args.window = False
         args.frame = 0
@@ -105,27 +215,39 @@ def cmd_perform(args: argparse.Namespace) -> int:
         return cmd_render(args)
     import os
 
+    from puppet.export.send import open_senders, parse_send_spec
     from puppet.studio.window import StudioWindow
 
+    for spec in args.send or ():
+        parse_send_spec(spec)  # a mistyped --send is said before the model is fitted
     what = args.capture or args.model or "the embedded performance on the realistic head"
     console().print(f"opening {what}: fitting the face model and building the faces ...", style="dim")
     ses = stage_from(args)
     _offer_recovery(args.library)
-    rig = rig_from(args, ses.model)  # the devices and mapping are checked before the display, so both get said
+
+    senders = open_senders(args.send or (), ses.model)  # a bad --send is said before the devices open
+    try:
+        rig = rig_from(args, ses.model)  # the devices and mapping are checked before the display: both get said
+    except BaseException:
+        senders.close()
+        raise
     if (
         not os.environ.get("DISPLAY")
         and not os.environ.get("WAYLAND_DISPLAY")
         and sys.platform.startswith("linux")
     ):
         rig.close()
+        senders.close()
         raise UsageError("no display: run with --headless --seconds S -o FILE.mp4, or start an X server (Xvfb)")
     try:
         win = StudioWindow(
-            ses.model, ses.new_face, ses.scores, ses.rate, size=args.size, levels=args.levels,
+            ses.model, _new_face(ses), ses.scores, ses.rate, size=args.size, levels=args.levels,
             face_path=args.face or "new_face.npz", rig=rig, library=args.library,
+            senders=senders, head=ses.head, character=ses.character,
         )  # fmt: skip
     except Exception as exc:  # pygame.error and GL context errors carry no common base
         rig.close()
+        senders.close()
         raise UsageError(f"cannot open the studio window: {exc}") from None
     try:
         if not args.paused:
@@ -185,6 +307,11 @@ def add_commands(sub) -> None:
     f.add_argument("--mapping", metavar="FILE", help="the mapping file (default: the device's shipped mapping)")
     f.add_argument("--rate", type=float, default=60.0, help="frame rate of the control engine (default 60)")
     f.add_argument("--paused", action="store_true", help="start with the capture paused (Space plays)")
+    f.add_argument(
+        "--send", action="append", metavar="SPEC",
+        help="send each frame live (repeatable): vmc://HOST:PORT (VMC blendshapes and head, e.g. VSeeFace on "
+        "vmc://127.0.0.1:39539), osc://HOST:PORT, midi://virtual:NAME; headless, the video plays in real time",
+    )  # fmt: skip
     f.add_argument("--library", default="takes", help="take library folder for recordings (default takes/)")
     f.add_argument("--mode", choices=("surface", "wire"), default="surface", help=argparse.SUPPRESS)
     f.add_argument("--markers", action="store_true", help=argparse.SUPPRESS)

@@ -24,6 +24,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     import signal
     import threading
 
+    from puppet.export.send import open_senders, parse_send_spec
     from puppet.progress import progress
     from puppet.takes.library import TakeLibrary, take_metadata
     from puppet.takes.recorder import record, start_take
@@ -32,9 +33,16 @@ def cmd_record(args: argparse.Namespace) -> int:
         raise UsageError("record needs --device SPEC (repeatable), e.g. --device sim://sim_demo")
     if not args.seconds > 0:
         raise UsageError(f"--seconds must be positive, got {args.seconds:g}")
+    for spec in args.send or ():
+        parse_send_spec(spec)  # a mistyped --send is said before the model is fitted
     library = TakeLibrary(args.library)
     model = _record_model(args)
-    rig = rig_from(args, model)
+    senders = open_senders(args.send or (), model)  # a bad --send is said before any device opens
+    try:
+        rig = rig_from(args, model)
+    except BaseException:
+        senders.close()
+        raise
     con = console()
     writer = None
     old_term = None
@@ -69,13 +77,22 @@ def cmd_record(args: argparse.Namespace) -> int:
                 if n % every == 0:
                     bar.update(n)
 
-            result = record(rig.engine, rig.events.drain, writer, args.seconds, on_frame=on_frame)
+            def on_coeffs(t: float, c) -> None:
+                senders.send(t, c)
+                for err in senders.new_errors():
+                    con.print(f"warning: {err}", style="yellow", markup=False, soft_wrap=True)
+
+            result = record(
+                rig.engine, rig.events.drain, writer, args.seconds, on_frame=on_frame,
+                on_coeffs=on_coeffs if senders else None,
+            )  # fmt: skip
             bar.update(result.frames)
         writer.close(result.summary())
     finally:
         if writer is not None and not writer.closed:
             writer.close({"aborted": "the recorder stopped on an error"})
         rig.close()
+        senders.close()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
     lat = result.latency
@@ -94,6 +111,10 @@ def cmd_record(args: argparse.Namespace) -> int:
         f"journal: {result.journal.bytes / 1e6:.2f} MB in {result.journal.flushes} flushes, "
         f"worst flush interval {result.journal.max_flush_gap_s * 1000:.1f} ms"
     )
+    for err in senders.new_errors():
+        con.print(f"warning: {err}", style="yellow", markup=False, soft_wrap=True)
+    for line in senders.summary():
+        con.print(f"sent: {line}", markup=False, soft_wrap=True)
     con.print(f"take written to {path}", markup=False, soft_wrap=True)
     return 0
 
@@ -122,6 +143,10 @@ def cmd_recover(args: argparse.Namespace) -> int:
         except JournalError as exc:
             if args.take:
                 raise
+            if "nothing to recover" in str(exc) or "not a facepuppet take" in str(exc):
+                # an empty file left by a full disk, or a foreign one: said, and the others still recovered
+                con.print(f"skipped {exc}", style="yellow", markup=False, soft_wrap=True)
+                continue
             failed.append(str(exc))
             con.print(str(exc), style="red", markup=False, soft_wrap=True)
             continue
@@ -198,7 +223,7 @@ def cmd_edit(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """``facepuppet export``: load the take and the model, check they belong together, write the file."""
-    from puppet.export import EXPORT_FORMATS, export_take
+    from puppet.export import EXPORT_FORMATS, dialect_of, export_take
     from puppet.export.sampling import check_model
     from puppet.face.model import FaceModel
     from puppet.live.stage import open_stage
@@ -208,6 +233,10 @@ def cmd_export(args: argparse.Namespace) -> int:
     if out.suffix.lower() not in EXPORT_FORMATS:
         what = repr(out.suffix) if out.suffix else "(no extension)"
         raise UsageError(f"{out}: unknown export format {what}; known: {', '.join(EXPORT_FORMATS)}")
+    try:
+        dialect = dialect_of(out, args.dialect)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if not Path(args.take).exists():
         raise UsageError(f"{args.take}: no such take")
     take = load_take(args.take)
@@ -220,7 +249,15 @@ def cmd_export(args: argparse.Namespace) -> int:
     try:
         check_model(take, model)
         path = export_take(
-            take, out, model, right=right, fps=args.fps, levels=args.levels, single=args.single, size=args.size
+            take,
+            out,
+            model,
+            right=right,
+            fps=args.fps,
+            levels=args.levels,
+            single=args.single,
+            size=args.size,
+            dialect=dialect,
         )
     except FacepuppetError:
         raise
@@ -252,6 +289,11 @@ def add_commands(sub) -> None:
     rc.add_argument("--model", metavar="MODEL.npz", help="face model (default: fitted from the capture)")
     rc.add_argument("--capture", metavar="FILE", help="capture to fit the model from (default: the embedded one)")
     rc.add_argument("--format", help="capture format when the extension does not say")
+    rc.add_argument(
+        "--send", action="append", metavar="SPEC",
+        help="send each frame live (repeatable): vmc://HOST:PORT (VMC blendshapes, e.g. to VSeeFace), "
+        "osc://HOST:PORT, midi://virtual:NAME",
+    )  # fmt: skip
     rc.set_defaults(func=cmd_record)
 
     rv = sub.add_parser("recover", help="finish crashed takes, keeping every frame that reached the disk")
@@ -292,4 +334,14 @@ def add_commands(sub) -> None:
     ex.add_argument("--single", action="store_true", help="a video of the captured face alone")
     ex.add_argument("--levels", type=int, default=2, help="surface subdivision for .glb and .mp4 (default 2)")
     ex.add_argument("--size", type=size_arg, default=(1280, 720), help="video pixels, WIDTHxHEIGHT (1280x720)")
+    from puppet.export import EXPORT_DIALECTS
+
+    ex.add_argument(
+        "--as",
+        dest="dialect",
+        metavar="DIALECT",
+        help="the layout, where an extension has several: "
+        + "; ".join(f"{ext} {', '.join(d)} (default {next(iter(d))})" for ext, d in EXPORT_DIALECTS.items())
+        + ". livelinkface: the Live Link Face CSV (52 ARKit weights) that Unreal and MotionBuilder import",
+    )
     ex.set_defaults(func=cmd_export)

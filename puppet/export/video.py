@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,9 @@ class VideoWriter:
     """The one H.264 encoder (imageio-ffmpeg's ffmpeg, yuv420p): RGB frames in, an MP4 out.
 
     Odd sizes are padded by one pixel at the edge (4:2:0 needs even sizes); ``-bitexact`` makes the same frames
-    the same file. Use as a context manager, or call :meth:`close`.
+    the same file; ``-movflags +faststart`` moves the index (the ``moov`` atom) in front of the frames when the
+    file is finished, so a browser or a player starts a file it streams without reading to its end. Use as a
+    context manager, or call :meth:`close`.
     """
 
     def __init__(self, path: str | Path, size: tuple[int, int], fps: float, quality: float = 8.0) -> None:
@@ -30,9 +33,12 @@ class VideoWriter:
         self.padded = (w + w % 2, h + h % 2)
         pw, ph = self.padded
         block = 16 if pw % 16 == 0 and ph % 16 == 0 else 2
+        params = ["-bitexact"]
+        if self.path.suffix.lower() in (".mp4", ".m4v", ".mov"):
+            params += ["-movflags", "+faststart"]
         self._writer = imageio_ffmpeg.write_frames(
             str(self.path), (pw, ph), fps=fps, codec="libx264", pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
-            quality=quality, macro_block_size=block, ffmpeg_log_level="error", output_params=["-bitexact"],
+            quality=quality, macro_block_size=block, ffmpeg_log_level="error", output_params=params,
         )  # fmt: skip
         self._writer.send(None)
         self.frames = 0
@@ -47,7 +53,7 @@ class VideoWriter:
         self.frames += 1
 
     def close(self) -> None:
-        """Finish the file (ffmpeg writes its index)."""
+        """Finish the file (ffmpeg writes its index, then moves it to the front)."""
         if self._writer is not None:
             self._writer.close()
             self._writer = None
@@ -68,9 +74,11 @@ def render_video(
     mode: str = "surface",
     markers: bool = False,
     quality: float = 8.0,
+    on_frame: Callable[[int, np.ndarray], None] | None = None,
 ) -> Path:
     """Render every row of ``coeff_frames`` (N, k) with an offscreen ``studio``
-    (:class:`~puppet.render.offscreen.OffscreenStudio`) into an H.264 MP4 at ``fps``; returns the path."""
+    (:class:`~puppet.render.offscreen.OffscreenStudio`) into an H.264 MP4 at ``fps``; returns the path.
+    ``on_frame(i, coefficients)`` is called as each frame is rendered (live senders)."""
     from puppet.progress import progress as progress_bar
 
     frames = np.atleast_2d(np.asarray(coeff_frames, dtype=np.float64))
@@ -81,8 +89,10 @@ def render_video(
         VideoWriter(path, studio.size, fps, quality) as out,
         progress_bar(len(frames), path.name, enabled=progress, verb="rendering", unit="frames") as bar,
     ):
-        for c in frames:
+        for i, c in enumerate(frames):
             out.write(studio.render(c, mode, markers))
+            if on_frame is not None:
+                on_frame(i, c)
             bar.advance()
     return path
 

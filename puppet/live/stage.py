@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from puppet.face.character import Character
 from puppet.face.faces import default_new_face, faces_match, is_mesh_face
 from puppet.face.model import FaceModel, ModelError
 
@@ -29,6 +30,7 @@ class Stage:
     rate: float
     source: str
     head: np.ndarray | None = None  # (N, 3) yaw, pitch, roll of the capture's head, where it has one
+    character: Character | None = None  # the performer's own avatar, bound to the model, for the right side
 
     @functools.cached_property
     def new_face(self) -> FaceModel:
@@ -82,16 +84,23 @@ def open_stage(
     model: str | Path | None = None,
     face: str | Path | None = None,
     capture_format: str | None = None,
+    character: str | Path | None = None,
 ) -> Stage:
     """Open a capture (default: the embedded real performance) and its model (fitted here unless ``model``
     names a file); the new face is ``face`` if given, else the shipped fox when it fits the model, else a copy
-    of the model."""
+    of the model. ``character`` names a glTF or VRM avatar (:func:`puppet.face.character.load_character`) to
+    play on the right instead, bound to the model (which must hold rig weights)."""
     from puppet.capture.formats import read_capture
     from puppet.resources import default_capture_path, resolve
 
     cap_path = resolve("capture", capture) if capture else (None if model else default_capture_path())
     model = resolve("model", model) if model else None
     face = resolve("face", face) if face else None
+    avatar = None
+    if character is not None:  # read first: a bad file is said before the model is fitted
+        from puppet.face.character import load_character
+
+        avatar = load_character(character)
     rate = 15.0
     head = None
     if model:
@@ -127,4 +136,6 @@ def open_stage(
     else:
         new = None
     source = str(cap_path.name if cap_path else Path(model).name)
-    return Stage(fm, new, np.asarray(sc, dtype=np.float32), rate, source, head)
+    if avatar is not None:
+        avatar.bind(fm)
+    return Stage(fm, new, np.asarray(sc, dtype=np.float32), rate, source, head, avatar)

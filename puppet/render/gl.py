@@ -319,7 +319,10 @@ class FaceRenderer:
         """Static per-vertex data: the rest-face position the painted eyes, brows and lips are drawn in, and how
         much the painted map applies there (everywhere but on a rig's parts other than its face)."""
         rest = self.mesh.S @ self.mesh.mean
-        painted = self._rig.painted if self._rig is not None else np.ones(len(rest))
+        if self._rig is not None:
+            painted = self._rig.painted
+        else:  # a mesh face with its own colours wears them; any other face the painted map
+            painted = np.full(len(rest), 0.0 if self._own_colours() else 1.0)
         return np.c_[rest, painted].astype(np.float32)
 
     def _surface_program(self, detail: int) -> moderngl.Program:
@@ -345,9 +348,19 @@ class FaceRenderer:
         if self._rig is None:
             n = max(mesh.n_vertices, 1)
             batches = [(0, len(mesh.triangles), False, False, 0)] if len(mesh.triangles) else []
-            return np.ones((n, 4), np.float32), np.zeros((n, 4), np.float32), mesh.triangles, batches
+            material = np.ones((n, 4), np.float32)
+            if self._own_colours():  # linear albedo from the face's sRGB colours, a little specular
+                material[: mesh.n_vertices, :3] = (np.asarray(self.model.albedo, np.float32) / 255.0) ** 2.2
+                material[:, 3] = 0.4
+            return material, np.zeros((n, 4), np.float32), mesh.triangles, batches
         triangles, batches = self._rig.order(mesh.triangles)
         return self._rig.material, self._rig.detail, triangles, batches
+
+    def _own_colours(self) -> bool:
+        """Whether a face that is not a rig's draws its own per-vertex colours (``FaceModel.albedo``: a
+        character's material colours) instead of the painted map."""
+        albedo = self.model.albedo
+        return self._rig is None and albedo is not None and len(albedo) == self.mesh.n_vertices
 
     def _paint_uniforms(self) -> None:
         """(Re)draw the albedo map of the painted eyes, brows and lips and point the surface shader at it."""
@@ -456,11 +469,14 @@ class FaceRenderer:
         camera: Camera | None = None,
         mode: str = "surface",
         markers: bool = False,
+        pose: np.ndarray | None = None,
     ) -> None:
         """Draw the face for ``coeffs`` (k,) into ``viewport`` (x, y, w, h) of the bound framebuffer.
 
         ``mode`` is ``"surface"`` or ``"wire"``; ``markers`` overlays the wireframe on the surface. Missing
-        coefficients are zero and extra ones ignored. The caller clears; depth test and blending are set here.
+        coefficients are zero and extra ones ignored. ``pose`` is a (4, 4) model matrix placing the face in the
+        world (a character's head turned about its neck), folded into the view matrix; it must be rigid, since
+        the normals go through the same matrix. The caller clears; depth test and blending are set here.
         """
         if mode not in MODES:
             raise ValueError(f"unknown draw mode {mode!r}: use one of {', '.join(MODES)}")
@@ -468,7 +484,8 @@ class FaceRenderer:
         ctx = self.ctx
         _activate(ctx)
         x, y, w, h = (int(v) for v in viewport)
-        view, proj = _mat(cam.view()), _mat(cam.projection(w / max(h, 1)))
+        view_m = cam.view() if pose is None else cam.view() @ np.asarray(pose, dtype=np.float64).reshape(4, 4)
+        view, proj = _mat(view_m), _mat(cam.projection(w / max(h, 1)))
         surface = mode == "surface" and self._n_surface > 0
         self.prepare(coeffs, mode, markers)
         ctx.viewport = (x, y, w, h)
@@ -584,7 +601,9 @@ class Studio:
     """Two faces side by side (left and right halves) with the same coefficients, or one face when ``right`` is
     None: the original and an edit, two models, or one model at two levels.
 
-    Each side has a camera (``cameras``); by default the right side shares the left one, so orbiting turns both.
+    Each side has a camera (``cameras``); by default the right side shares the left one, so orbiting turns both,
+    and it frames both faces together. A ``right_camera`` of its own frames the right face alone (a character in
+    its own units and size), as the left camera then frames the left one.
     """
 
     def __init__(
@@ -602,7 +621,7 @@ class Studio:
         self.background = tuple(float(v) for v in background)
         if camera is None:
             lo, hi = left.mesh.bounds()
-            if right is not None:
+            if right is not None and right_camera is None:
                 rlo, rhi = right.mesh.bounds()
                 lo, hi = np.minimum(lo, rlo), np.maximum(hi, rhi)
             camera = Camera.framing(lo, hi, aspect=aspect or (0.89 if right is not None else 1.78))
@@ -635,12 +654,18 @@ class Studio:
         return [(0, 0, half, height), (half, 0, width - half, height)]
 
     def frame(self, width: int, height: int) -> None:
-        """Re-fit the cameras to a framebuffer of this size (the faces centred and filling their halves)."""
+        """Re-fit the cameras to a framebuffer of this size (the faces centred and filling their halves; with a
+        ``right_camera`` of its own, each camera its own face)."""
         vp = self.viewports(width, height)[0]
+        aspect = vp[2] / max(vp[3], 1)
+        if self.right is not None and self.right_camera is not None and self.right_camera is not self.camera:
+            for renderer, cam in zip(self.renderers, self.cameras, strict=True):
+                cam.frame(*renderer.mesh.bounds(), aspect)
+            return
         lo = np.min([r.mesh.bounds()[0] for r in self.renderers], axis=0)
         hi = np.max([r.mesh.bounds()[1] for r in self.renderers], axis=0)
         for cam in {id(c): c for c in self.cameras}.values():
-            cam.frame(lo, hi, vp[2] / max(vp[3], 1))
+            cam.frame(lo, hi, aspect)
 
     def background_colors(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """The backdrop's top and bottom colours (sRGB), from ``background``, its middle."""
@@ -657,16 +682,21 @@ class Studio:
         mode: str = "surface",
         markers: bool = False,
         background: bool = True,
+        right_coeffs: np.ndarray | Sequence[float] | None = None,
+        poses: Sequence[np.ndarray | None] | None = None,
     ) -> None:
         """Draw the backdrop and each face for ``coeffs`` into the bound ``width`` x ``height`` framebuffer.
 
         With ``background=False`` the target is cleared to transparent instead and everything drawn is left
         premultiplied by its coverage, for a pass that composites the backdrop itself (the offscreen resolve).
+        ``right_coeffs`` gives the right face coefficients of its own (a character's target weights), and
+        ``poses`` each side's model matrix (see :meth:`FaceRenderer.draw`; None for none).
         """
         ctx = self.ctx
         _activate(ctx)
-        for renderer in self.renderers:  # the blend passes first, before the target is touched
-            renderer.prepare(coeffs, mode, markers)
+        per_side = self.side_coefficients(coeffs, right_coeffs)
+        for renderer, c in zip(self.renderers, per_side, strict=True):  # the blend passes first
+            renderer.prepare(c, mode, markers)
         ctx.viewport = (0, 0, width, height)
         fbo = ctx.fbo
         top, bottom = self.background_colors()
@@ -676,16 +706,29 @@ class Studio:
             self._bg["u_bottom"].value = bottom
         else:
             fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-        for renderer, cam, vp in zip(self.renderers, self.cameras, self.viewports(width, height), strict=True):
+        sides = zip(self.renderers, self.cameras, self.viewports(width, height), per_side, strict=True)
+        for i, (renderer, cam, vp, c) in enumerate(sides):
             if background:
                 ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
                 ctx.viewport = vp
                 self._bg["u_aspect"].value = vp[2] / max(vp[3], 1)
                 self._bg_vao.render(moderngl.TRIANGLES, vertices=3)
-            renderer.draw(coeffs, vp, cam, mode, markers)
+            pose = poses[i] if poses is not None and i < len(poses) else None
+            renderer.draw(c, vp, cam, mode, markers, pose=pose)
         if self.right is not None:
             x = width // 2
             fbo.clear(*(np.array(bottom) * 0.7), 1.0, viewport=(x - 1, 0, 2, height))
+
+    def side_coefficients(
+        self,
+        coeffs: np.ndarray | Sequence[float] | None,
+        right_coeffs: np.ndarray | Sequence[float] | None = None,
+    ) -> list:
+        """The coefficients each drawn face takes: ``coeffs``, or on the right ``right_coeffs`` when given."""
+        out = [coeffs]
+        if self.right is not None:
+            out.append(coeffs if right_coeffs is None else right_coeffs)
+        return out
 
     def release(self) -> None:
         """Free the studio's own GPU objects (the renderers are released by their owner)."""

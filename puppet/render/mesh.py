@@ -359,6 +359,9 @@ class FaceMesh:
     shading_triangles: np.ndarray | None = None
     """The triangles the surface's normals come from when they are not ``triangles``: a rig face drawn at a level
     of detail (:mod:`puppet.render.lod`) keeps the full mesh's normals on its fewer triangles."""
+    frame_box: tuple[np.ndarray, np.ndarray] | None = None
+    """The (lo, hi) box a camera frames a mesh face by, when its file says (``metadata["mesh"]["frame_box"]``: a
+    character's head, not its whole body); None frames every vertex."""
 
     @property
     def is_mesh_face(self) -> bool:
@@ -421,6 +424,9 @@ class FaceMesh:
             units=str((model.metadata.get("rig") or {}).get("units", "cm")) if rig is not None else "mm",
         )
         mesh.S_loop = mesh.S
+        box = info.get("frame_box")
+        if box is not None and np.shape(box) == (2, 3):
+            mesh.frame_box = (np.asarray(box[0], dtype=np.float64), np.asarray(box[1], dtype=np.float64))
         if lod and rig is not None and faces_in is rig.triangles and rig.lod is not None:
             mesh.shading_triangles, mesh.triangles = faces, np.asarray(rig.lod, dtype=np.int64)
         mesh.set_model(model)
@@ -567,7 +573,9 @@ class FaceMesh:
     def bounds(self, coeffs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) corners of the axis-aligned box around the markers (the mean face by default); for a rig face
         the box a camera frames it by, the face from chin to brows (:func:`puppet.render.rig.face_box`), not the
-        whole head with its neck."""
+        whole head with its neck; for a mesh face that names one, its ``frame_box``."""
+        if coeffs is None and self.frame_box is not None:
+            return self.frame_box[0].copy(), self.frame_box[1].copy()
         pts = self.mean if coeffs is None else self.markers(coeffs)
         if self.rig is not None:
             return face_box(pts, self.rig.landmarks, self.units)

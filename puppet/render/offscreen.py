@@ -75,7 +75,9 @@ class OffscreenStudio:
     """Stills and videos of ``left`` (and ``right``, side by side) at ``size`` (width, height) pixels.
 
     ``levels`` is the surface's subdivision level, ``samples`` the MSAA sample count (0 for none; clamped to
-    what the GPU offers). Use it as a context manager, or call :meth:`release`, to free the context.
+    what the GPU offers); ``separate_cameras`` gives the right face a camera of its own, framing it alone (a
+    character in its own units and size). Use it as a context manager, or call :meth:`release`, to free the
+    context.
     """
 
     def __init__(
@@ -89,6 +91,7 @@ class OffscreenStudio:
         layout: FaceLayout | None = None,
         background: Sequence[float] = DEFAULT_BACKGROUND,
         ctx: moderngl.Context | None = None,
+        separate_cameras: bool = False,
     ) -> None:
         if left is None:
             raise TypeError("OffscreenStudio needs a face model: OffscreenStudio(size, left=model)")
@@ -122,7 +125,8 @@ class OffscreenStudio:
             self._msaa = self._msaa_tex = self._resolve = self._resolve_vao = None
         self.left = FaceRenderer(ctx, left, layout=layout, levels=levels)
         self.right = FaceRenderer(ctx, right, layout=layout, levels=levels) if right is not None else None
-        self.studio = Studio(ctx, self.left, self.right, background=background)
+        right_camera = Camera(yaw=10.0, pitch=4.0) if separate_cameras and self.right is not None else None
+        self.studio = Studio(ctx, self.left, self.right, right_camera=right_camera, background=background)
         self.studio.frame(width, height)
 
     def use(self) -> None:
@@ -139,13 +143,18 @@ class OffscreenStudio:
         return self.studio.viewports(*self.size)
 
     def render(
-        self, coeffs: np.ndarray | Sequence[float] | None = None, mode: str = "surface", markers: bool = False
+        self,
+        coeffs: np.ndarray | Sequence[float] | None = None,
+        mode: str = "surface",
+        markers: bool = False,
+        right_coeffs: np.ndarray | Sequence[float] | None = None,
+        poses: Sequence[np.ndarray | None] | None = None,
     ) -> np.ndarray:
         """One frame for ``coeffs`` (k,) in sigma (None: the mean face) as an (H, W, 3) uint8 image, top row
-        first."""
+        first; ``right_coeffs`` and ``poses`` as :meth:`puppet.render.gl.Studio.draw` takes them."""
         if mode not in MODES:
             raise ValueError(f"unknown draw mode {mode!r}: use one of {', '.join(MODES)}")
-        self.draw(coeffs, mode, markers)
+        self.draw(coeffs, mode, markers, right_coeffs, poses)
         data = self._resolved.read(components=3, alignment=1)
         w, h = self.size
         return np.frombuffer(data, dtype=np.uint8).reshape(h, w, 3)[::-1].copy()
@@ -156,16 +165,25 @@ class OffscreenStudio:
         self.ctx.finish()
 
     def draw(
-        self, coeffs: np.ndarray | Sequence[float] | None = None, mode: str = "surface", markers: bool = False
+        self,
+        coeffs: np.ndarray | Sequence[float] | None = None,
+        mode: str = "surface",
+        markers: bool = False,
+        right_coeffs: np.ndarray | Sequence[float] | None = None,
+        poses: Sequence[np.ndarray | None] | None = None,
     ) -> None:
         """Draw a frame into the framebuffer without reading it back (for benchmarks, with :meth:`finish`)."""
         self.use()
-        for renderer in self.studio.renderers:  # blend before binding the target: no mid-frame flush
-            renderer.prepare(coeffs, mode, markers)
+        per_side = self.studio.side_coefficients(coeffs, right_coeffs)
+        for renderer, c in zip(self.studio.renderers, per_side, strict=True):  # blend first: no mid-frame flush
+            renderer.prepare(c, mode, markers)
         target = self._msaa or self._resolved
         target.use()
         # with MSAA the backdrop is painted by the resolve pass, once a pixel instead of once a sample
-        self.studio.draw(coeffs, *self.size, mode=mode, markers=markers, background=self._msaa is None)
+        self.studio.draw(
+            coeffs, *self.size, mode=mode, markers=markers, background=self._msaa is None,
+            right_coeffs=right_coeffs, poses=poses,
+        )  # fmt: skip
         if self._msaa is not None:
             self._resolve_pass()
 

@@ -89,6 +89,9 @@ class StudioWindow:
         rig=None,
         library: str | Path | None = None,
         adaptive: bool | None = None,
+        senders=None,
+        head: np.ndarray | None = None,
+        character=None,
     ) -> None:
         import moderngl
         import pygame
@@ -142,11 +145,16 @@ class StudioWindow:
         self.editor = FaceEditor(new_face if new_face is not None else model)
         # a bound mesh is drawn as it is and not edited here (its vertices are not the markers)
         self.mesh_face = new_face if new_face is not None and is_mesh_face(new_face) else None
+        # the performer's character (puppet.face.character.Character) takes the right side: its targets' weights
+        # from the coefficients, its head turned by the capture's head rotation
+        self.character = character.bind(model) if character is not None else None
         self.face_path = Path(face_path)
         if scores is None:
             scores = np.zeros((1, model.k), dtype=np.float32)
         self.state = StudioState(model, Playback(np.asarray(scores, dtype=np.float32), rate))
         self.rig = rig  # a puppet.live.LiveRig: devices, their mapping and the engine
+        self.senders = senders  # puppet.export.send.Senders: each drawn frame goes out live (--send)
+        self.capture_head = head  # (N, 3) yaw, pitch, roll of the capture's head, sent with its frames
         from puppet.takes.library import take_metadata
         from puppet.takes.recorder import PassRecorder
 
@@ -182,6 +190,9 @@ class StudioWindow:
         lo = np.minimum(*(r.mesh.bounds()[0] for r in (self.left, self.right)))
         hi = np.maximum(*(r.mesh.bounds()[1] for r in (self.left, self.right)))
         self._bounds = (lo, hi)
+        self._side_bounds = {"left": self._bounds, "right": self._bounds}
+        if self.character is not None:  # a character, in its own units and size, is framed alone
+            self._side_bounds = {"left": self.left.mesh.bounds(), "right": self.right.mesh.bounds()}
         # a three-quarter view, so that depth (the fox's muzzle, protruding lips) reads at first sight
         self.cameras = {"left": Camera(yaw=22.0, pitch=6.0), "right": Camera(yaw=22.0, pitch=6.0)}
         self.overlay = Overlay(self.ctx)
@@ -203,8 +214,21 @@ class StudioWindow:
         self._frame_cameras()
 
     def _right_model(self) -> FaceModel:
-        """What the right face draws: the mesh face as it is, else the editor's new face."""
+        """What the right face draws: the character or the mesh face as it is, else the editor's new face."""
+        if self.character is not None:
+            return self.character.face
         return self.mesh_face if self.mesh_face is not None else self.editor.to_model()
+
+    def right_pose(self) -> np.ndarray | None:
+        """The character's model matrix this frame: its head turned by the capture's head rotation at the
+        playback's frame while the capture plays (None for no character, no head rotation, or the mean face)."""
+        heads = self.capture_head
+        pb = self.state.playback
+        if self.character is None or heads is None or not len(heads) or self.state.at_mean:
+            return None
+        if pb is not self.capture_playback:
+            return None
+        return self.character.head_pose(heads[min(pb.frame, len(heads) - 1)])
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -217,8 +241,8 @@ class StudioWindow:
         return (int(r.x), int(self.size[1] - r.y - r.h), int(r.w), int(r.h))
 
     def _frame_cameras(self) -> None:
-        lo, hi = self._bounds
         for side, cam in self.cameras.items():
+            lo, hi = self._side_bounds[side]
             vp = self.viewport(side)
             cam.frame(lo, hi, vp[2] / max(vp[3], 1), margin=1.3)
 
@@ -227,13 +251,19 @@ class StudioWindow:
         return self.state.coefficients()
 
     def right_coefficients(self) -> np.ndarray:
+        """What the right face shows: a character's target weights, else the coefficients (the edited component
+        raised in edit mode)."""
+        if self.character is not None:
+            return self.character.weights(self.coefficients())
         c = self.coefficients().copy()
         if self.edit_mode and self.edit_component is not None:
             c[self.edit_component] = EDIT_SHOW_SIGMA
         return c
 
     def marker_pixels(self, side: str = "right") -> np.ndarray:
-        """Window pixel positions (M, 2) of a face's markers as drawn now."""
+        """Window pixel positions (M, 2) of a face's markers as drawn now (a character has none)."""
+        if side == "right" and self.character is not None:
+            return np.zeros((0, 2))
         if side == "right":
             pts = self.editor.markers(self.right_coefficients())
         else:
@@ -243,6 +273,8 @@ class StudioWindow:
     def pick_marker(self, px: float, py: float) -> int | None:
         """The new face's marker under the mouse (within PICK_RADIUS pixels), or None."""
         pix = self.marker_pixels("right")
+        if not len(pix):
+            return None
         d = np.hypot(pix[:, 0] - px, pix[:, 1] - py)
         i = int(np.argmin(d))
         return i if d[i] <= PICK_RADIUS else None
@@ -300,6 +332,20 @@ class StudioWindow:
             self.state.playback.playing = True  # the take underneath plays while the pass records
             self.state.at_mean = False
 
+    def _send_frame(self) -> None:
+        """Queue the frame about to be drawn on the live senders, with the capture's head rotation while the
+        capture plays; a sender's error shows once in the status line."""
+        if not self.senders:
+            return
+        pb = self.state.playback
+        head = None
+        heads = self.capture_head
+        if heads is not None and len(heads) and pb is self.capture_playback:
+            head = heads[min(pb.frame, len(heads) - 1)]
+        self.senders.send(pb.time, self.coefficients(), head)
+        for err in self.senders.new_errors():
+            self.say(err.split("; ")[0], seconds=8.0)
+
     def _poll_rig(self) -> None:
         if self.rig is not None:
             self.state.live = self.rig.poll()
@@ -352,6 +398,8 @@ class StudioWindow:
         elif k == pg.K_v:
             for cam in self.cameras.values():
                 cam.reset()
+        elif k == pg.K_e and self.character is not None:
+            self.say("a character is played, not edited here: shape it in its own tool and export it again")
         elif k == pg.K_e and self.mesh_face is not None:
             self.say("a mesh face cannot be edited here: rebind it with facepuppet retarget")
         elif k == pg.K_e:
@@ -391,7 +439,7 @@ class StudioWindow:
             self.say("punch range cleared")
         elif ctrl and k == pg.K_y:
             self.say("redone" if self.editor.redo() else "nothing to redo")
-        elif ctrl and k == pg.K_s and self.mesh_face is not None:
+        elif ctrl and k == pg.K_s and (self.mesh_face is not None or self.character is not None):
             self.say("a mesh face is not edited here: nothing to save")
         elif ctrl and k == pg.K_s:
             self.editor.save(self.face_path)
@@ -461,6 +509,9 @@ class StudioWindow:
         from puppet.face.faces import faces_match, is_mesh_face
         from puppet.face.model import ModelError
 
+        if self.character is not None:
+            self.say("the right side plays the character; open a new face with perform --face, not --character")
+            return
         try:
             face = FaceModel.load(path)
             editor = FaceEditor(face)
@@ -549,6 +600,7 @@ class StudioWindow:
             ("left", self.left, self.coefficients()),
             ("right", self.right, self.right_coefficients()),
         )
+        poses = {"left": None, "right": self.right_pose()}
         for _, renderer, coeffs in faces:
             # the blend passes first: run mid-frame, they make a software rasteriser flush a half-drawn frame
             renderer.prepare(coeffs, draw_as, markers)
@@ -568,7 +620,7 @@ class StudioWindow:
             views.append(vp)
             bg = (0.22, 0.24, 0.28) if side == "left" else (0.24, 0.23, 0.27)
             ctx.clear(*bg, 1.0, depth=1.0, viewport=vp)
-            renderer.draw(coeffs, vp, self.cameras[side], draw_as, markers)
+            renderer.draw(coeffs, vp, self.cameras[side], draw_as, markers, pose=poses[side])
         ctx.disable(moderngl.DEPTH_TEST)
         if scale < 1.0:  # stretch the small views over the window's
             self.target.use()
@@ -652,7 +704,8 @@ class StudioWindow:
         ov.text(
             f"limits +-{float(st.limits.max()):g} sigma, norm <= {self.model.max_norm:.2f}", 12, y, DIM, small=True
         )
-        ov.text("left: captured face   right: new face", 12, y + 16, DIM, small=True)
+        right = "character" if self.character is not None else "new face"
+        ov.text(f"left: captured face   right: {right}", 12, y + 16, DIM, small=True)
         if self.rig is not None:
             self._draw_devices(y + 44)
 
@@ -685,6 +738,10 @@ class StudioWindow:
         if self.edit_mode:
             what = "mean" if self.edit_component is None else f"PC{self.edit_component + 1}"
             parts.append(f"EDIT {what}")
+        elif self.character is not None:
+            ch = self.character
+            shapes = f"{ch.k} of {ch.k + len(ch.missing)} ARKit shapes"
+            parts.append(f"character {Path(ch.source).name}, {shapes} (no edit)")
         elif self.mesh_face is not None:
             parts.append(f"mesh face, {self.mesh_face.dim // 3} vertices (no edit)")
         if not st.clamp:
@@ -743,6 +800,7 @@ class StudioWindow:
         self.state.tick(dt)
         self._poll_rig()
         self._record_frame(dt)
+        self._send_frame()
         self.draw()
         self._flip()
         self.frames_drawn += 1
@@ -772,6 +830,7 @@ class StudioWindow:
         self.state.tick(dt)
         self._poll_rig()
         self._record_frame(dt)
+        self._send_frame()
         self.draw()
         image = self.read_screen()
         self._flip()
@@ -792,6 +851,8 @@ class StudioWindow:
         """Free the GL objects and close the window."""
         if self.rig is not None:
             self.rig.close()
+        if self.senders is not None:
+            self.senders.close()
         self.overlay.release()
         self._release_scaled()
         self.left.release()

@@ -141,12 +141,14 @@ def record(
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
     on_frame: Callable[[int, float], None] | None = None,
+    on_coeffs: Callable[[float, np.ndarray], None] | None = None,
 ) -> RecordResult:
     """Run ``engine`` for ``seconds`` on ``clock``, journaling each frame after the events it used.
 
     Times in the take count from its start (one period before the first frame), events' times too, so frames
     and events share one timeline. Ctrl+C ends the recording early and the take stays whole; the caller closes
-    ``writer`` (with :meth:`RecordResult.summary`).
+    ``writer`` (with :meth:`RecordResult.summary`). ``on_frame(frames so far, take time)`` follows each frame
+    (a progress bar), and ``on_coeffs(take time, coefficients)`` gets each frame as journaled (live senders).
     """
     period = engine.period
     rec = Recorder(writer, keep=False)
@@ -155,6 +157,8 @@ def record(
         if rec.event_offset is None:
             rec.event_offset = t - period
         rec.frame(t - rec.event_offset, c, used)
+        if on_coeffs is not None:
+            on_coeffs(t - rec.event_offset, c)
         if on_frame is not None:
             on_frame(rec.frames, t - rec.event_offset)
 

@@ -287,14 +287,15 @@ def _write_base(capture: WeightCapture) -> int:
     return base
 
 
-def write(capture: WeightCapture, path: str | Path) -> None:
+def write(capture: WeightCapture, path: str | Path, base: int | None = None) -> None:
     """Write a WeightCapture in Live Link Face's layout: timecodes at the capture's times, ``BlendshapeCount`` 61,
     the 52 ARKit weights, head and eye rotations (zeros where the capture has none), six decimals.
 
     Weights are matched to ARKit names in any spelling; rig weights (``browInnerUp_L``/``_R``) are folded into
     ARKit's unsplit shapes; weights with no ARKit name (the rig's ``cheekRaiser_L``) are left out and an ARKit
     shape the capture lacks is 0. Missing (NaN) values are empty fields. The timecodes start where the capture's
-    ``meta["timecode_start"]`` says (else at midnight), on its ``meta["timecode_rate"]`` base (else 60).
+    ``meta["timecode_start"]`` says (else at midnight), on its ``meta["timecode_rate"]`` base (else 60), or on
+    ``base`` frames a second when given (an export picks the base its importers infer).
     """
     if not isinstance(capture, WeightCapture):
         raise CaptureError(
@@ -306,7 +307,7 @@ def write(capture: WeightCapture, path: str | Path) -> None:
     weights = arkit_from_rig(capture.weights, capture.names)
     head = np.zeros((n, 3)) if capture.head is None else np.asarray(capture.head, dtype=np.float64)
     eyes = np.zeros((n, 6)) if capture.eyes is None else np.asarray(capture.eyes, dtype=np.float64)
-    base = _write_base(capture)
+    base = _write_base(capture) if base is None else int(base)
     start = 0.0
     first = capture.meta.get("timecode_start")
     if isinstance(first, str):

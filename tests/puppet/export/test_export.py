@@ -12,7 +12,7 @@ import pytest
 
 from puppet.cli.main import main as cli_main
 from puppet.export import EXPORT_FORMATS, export_take
-from puppet.export.gltf import build_gltf
+from puppet.export.gltf import build_gltf, split_coefficients
 from puppet.export.markers import take_capture
 from puppet.export.sampling import check_model, is_uniform, sample_take
 from puppet.takes.take import Take
@@ -130,9 +130,18 @@ def test_glb_animation_keys_are_the_take(model, take, glb):
     assert (face_node, "weights") in targets
     assert all(c.sampler == 0 and c.target.path == "weights" for c in anim.channels)
     times = _accessor_array(gltf, blob, sampler.input)
-    weights = _accessor_array(gltf, blob, sampler.output)
+    weights = _accessor_array(gltf, blob, sampler.output).reshape(take.n_frames, 2 * model.k)
     np.testing.assert_array_equal(times, take.times.astype(np.float32))
-    np.testing.assert_array_equal(weights.reshape(take.n_frames, model.k), take.coeffs)
+    # each component split into a + and a - weight, both in [0, 1], that give back the coefficient
+    scales, want = split_coefficients(take.coeffs, model.limits)
+    np.testing.assert_array_equal(weights, want)
+    assert weights.min() >= 0.0 and weights.max() <= 1.0
+    assert np.all((weights[:, 0::2] == 0) | (weights[:, 1::2] == 0))  # one side at a time
+    back = weights[:, 0::2] * scales[:, 0] + weights[:, 1::2] * scales[:, 1]
+    np.testing.assert_allclose(back, take.coeffs, atol=1e-6)
+    np.testing.assert_allclose(scales[:, 0], take.coeffs.max(axis=0))
+    np.testing.assert_allclose(scales[:, 1], take.coeffs.min(axis=0))
+    assert gltf.scenes[0].extras["target_sigma"] == scales.tolist()
     acc = gltf.accessors[sampler.input]
     assert acc.min == [float(times.min())] and acc.max == [float(times.max())]
 
@@ -146,10 +155,10 @@ def test_glb_mesh_is_the_face_in_metres_with_the_components_as_morph_targets(mod
     blob = gltf.binary_blob()
     node = next(n for n in gltf.nodes if n.name == "face")
     mesh = gltf.meshes[node.mesh]
-    assert mesh.weights == [0.0] * model.k
-    assert mesh.extras["targetNames"] == [f"pc{i + 1}" for i in range(model.k)]
+    assert mesh.weights == [0.0] * (2 * model.k)
+    assert mesh.extras["targetNames"] == [f"pc{i + 1}{s}" for i in range(model.k) for s in "+-"]
     (prim,) = mesh.primitives
-    assert prim.mode == g.TRIANGLES and len(prim.targets) == model.k
+    assert prim.mode == g.TRIANGLES and len(prim.targets) == 2 * model.k
     face = FaceMesh.from_model(model, levels=2)
     basis = face.surface_basis().astype(np.float64) * 0.001  # mm -> m
     pos = _accessor_array(gltf, blob, prim.attributes.POSITION)
@@ -162,12 +171,25 @@ def test_glb_mesh_is_the_face_in_metres_with_the_components_as_morph_targets(mod
     for index in [prim.attributes.POSITION] + [t["POSITION"] for t in prim.targets]:
         acc, data = gltf.accessors[index], _accessor_array(gltf, blob, index)
         assert acc.min == data.min(axis=0).tolist() and acc.max == data.max(axis=0).tolist()
-    # a frame blended as an engine does it is the subdivided face of that frame, in metres
-    c = take.coeffs[17]
-    blended = pos.astype(np.float64) + sum(
-        c[i] * _accessor_array(gltf, blob, t["POSITION"]) for i, t in enumerate(prim.targets)
-    )
-    np.testing.assert_allclose(blended, face.surface(c) * 0.001, atol=1e-7)
+    # a frame blended as an engine does it, from the animation's weights, is the subdivided face of that frame
+    weights = _accessor_array(gltf, blob, gltf.animations[0].samplers[0].output).reshape(take.n_frames, -1)
+    for f in (0, 17, 41):
+        blended = pos.astype(np.float64) + sum(
+            weights[f, j] * _accessor_array(gltf, blob, t["POSITION"]).astype(np.float64)
+            for j, t in enumerate(prim.targets)
+        )
+        np.testing.assert_allclose(blended, face.surface(take.coeffs[f]) * 0.001, atol=1e-7)
+    # every target carries the change of the normals at full weight (NORMAL deltas)
+    for t in prim.targets:
+        assert set(t) == {"POSITION", "NORMAL"}
+    moved = pos.astype(np.float64) + _accessor_array(gltf, blob, prim.targets[0]["POSITION"])
+    want = face.surface(np.eye(model.k)[0] * split_coefficients(take.coeffs)[0][0, 0])
+    from puppet.face.meshbind import vertex_normals
+
+    n_full = normals + _accessor_array(gltf, blob, prim.targets[0]["NORMAL"])
+    n_want = vertex_normals(want, face.triangles)
+    assert np.abs(moved - want * 0.001).max() < 1e-7
+    assert np.einsum("ij,ij->i", n_full, n_want).min() > 0.999
     assert gltf.scenes[gltf.scene].extras["units"] == "m"
     assert gltf.scenes[gltf.scene].extras["scale_to_metres"] == 0.001
 
@@ -182,11 +204,11 @@ def test_glb_markers_node_moves_with_the_face(model, take, glb):
     (prim,) = mesh.primitives
     assert prim.mode == g.POINTS and mesh.extras["markerNames"] == model.names
     assert (index, "weights") in {(c.target.node, c.target.path) for c in gltf.animations[0].channels}
-    c = take.coeffs[5]
+    weights = _accessor_array(gltf, blob, gltf.animations[0].samplers[0].output).reshape(take.n_frames, -1)
     pts = _accessor_array(gltf, blob, prim.attributes.POSITION).astype(np.float64) + sum(
-        c[i] * _accessor_array(gltf, blob, t["POSITION"]) for i, t in enumerate(prim.targets)
+        weights[5, j] * _accessor_array(gltf, blob, t["POSITION"]) for j, t in enumerate(prim.targets)
     )
-    np.testing.assert_allclose(pts, model.markers(c) * 0.001, atol=1e-7)
+    np.testing.assert_allclose(pts, model.markers(take.coeffs[5]) * 0.001, atol=1e-7)
 
 
 def _validator() -> list[str]:
@@ -333,6 +355,6 @@ def test_a_retargeted_mesh_face_exports_as_its_own_mesh(model, tmp_path):
     gltf = pygltflib.GLTF2().load(str(out))
     prim = gltf.meshes[0].primitives[0]
     assert gltf.accessors[prim.attributes.POSITION].count == len(verts)
-    assert len(prim.targets) == model.k
+    assert len(prim.targets) == 2 * model.k
     proc = subprocess.run([*_validator(), str(out)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and json.loads(proc.stdout)["issues"]["numErrors"] == 0

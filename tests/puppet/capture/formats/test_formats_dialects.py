@@ -315,3 +315,43 @@ def test_opensim_reads_every_trc_we_write_gaps_included(tmp_path):
     np.testing.assert_allclose(got, frames, atol=1e-6, equal_nan=True)
     times = np.array(table.getIndependentColumn())
     np.testing.assert_allclose(times, np.arange(20) / 100.0, atol=1e-6)
+
+
+# what ezc3d reports for the real sample files (frames, points), or None where it refuses them
+C3D_SAMPLES = {
+    "Capture0002.c3d": (661, 18),
+    "gait-pig.c3d": (142, 77),
+    "basketball.c3d": (34, 22),
+    "phasespace_sample.c3d": (701, 40),  # no POINT:USED: ezc3d sees 0 points, the header says 40
+    "MACsample.c3d": (180, 33),  # MIPS, header scale unlike POINT:SCALE: ezc3d and the c3d package refuse it
+    "sgi_real.c3d": (89, 36),  # MIPS: ezc3d refuses it, the c3d package reads it
+}
+
+
+@pytest.mark.parametrize("name", sorted(C3D_SAMPLES))
+def test_real_c3d_files_read_with_their_counts(name):
+    from tests.shared_data import SHARED_DATA
+
+    path = SHARED_DATA / "c3d-samples" / name
+    if not path.is_file():
+        pytest.skip("the shared c3d samples are not here")
+    cap = read_capture(path)
+    assert (cap.n_frames, cap.n_markers) == C3D_SAMPLES[name]
+    assert cap.rate > 0 and np.isfinite(cap.frames[~np.isnan(cap.frames)]).all()
+    ezc3d = pytest.importorskip("ezc3d")
+    try:
+        points = ezc3d.c3d(str(path))["data"]["points"][:3].transpose(2, 1, 0)
+    except RuntimeError:  # MIPS files: ezc3d cannot read them
+        return
+    if points.shape == cap.frames.shape:
+        np.testing.assert_allclose(cap.frames, points, atol=1.2e-4, equal_nan=True)
+
+
+def test_an_analog_only_c3d_is_the_one_error():
+    from tests.shared_data import SHARED_DATA
+
+    path = SHARED_DATA / "c3d-samples" / "ez_Kistler.c3d"
+    if not path.is_file():
+        pytest.skip("the shared c3d samples are not here")
+    with pytest.raises(CaptureError, match="no 3D points"):
+        read_capture(path)

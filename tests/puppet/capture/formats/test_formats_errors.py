@@ -112,7 +112,7 @@ MALFORMED = [
     case("openface-no-frames", "of.csv", _openface_text(rows=0), None, "no frames"),
     case("openface-lacks-landmarks", "of.csv", _openface_text().replace(", Z_67", ", Q_67"), 1, "lacks 3D landmark columns: Z_67"),
     # ------------------------------------------------------------ C3D
-    case("c3d-not-a-c3d", "text.c3d", b"PathFileType\t4\t(X/Y/Z)\n" * 100, None, "corrupt or truncated C3D"),
+    case("c3d-not-a-c3d", "text.c3d", b"PathFileType\t4\t(X/Y/Z)\n" * 100, None, "not a C3D file"),
 ]  # fmt: skip
 
 
@@ -168,20 +168,33 @@ def test_c3d_truncated_header_or_parameters(tmp_path, keep):
     _fails(path, line=None, match="C3D")
 
 
-def test_c3d_truncated_data(tmp_path):
+def test_c3d_truncated_data_reads_the_frames_it_holds(tmp_path):
+    # the data present wins over the header's frame count, and a warning says so
     data = _written_c3d(tmp_path)
     path = tmp_path / "cut.c3d"
     data_start = len(data) - 512  # 4 frames x 3 points x 16 bytes fit in the last block
     path.write_bytes(data[: data_start + 2 * 3 * 16 + 5])
-    _fails(path, line=None, match="truncated C3D file: 2 of 4 frames")
+    cap = read_capture(path)
+    assert cap.n_frames == 2 and cap.n_markers == 3
+    np.testing.assert_allclose(cap.frames, _small().frames[:2], atol=1e-4, equal_nan=True)
+    assert any("4 frames, the file holds 2" in w for w in cap.meta["warnings"])
 
 
-def test_c3d_garbage_parameters(tmp_path):
+def test_c3d_garbage_parameters_fall_back_to_the_header(tmp_path):
     data = bytearray(_written_c3d(tmp_path))
-    data[512 + 4 : 1024] = bytes(range(256)) * 2  # scramble the parameter section after its header
+    data[512 + 4 : 1024] = bytes(range(256)) * 2  # scramble the parameter section (4 bytes longer: all shifts)
     path = tmp_path / "scrambled.c3d"
     path.write_bytes(bytes(data))
-    with pytest.raises(CaptureError) as err:
-        read_capture(path)
-    assert str(err.value).startswith(f"{path}"), str(err.value)
-    assert "\n" not in str(err.value)
+    try:
+        cap = read_capture(path)
+    except CaptureError as err:  # a one-line error naming the file is as good
+        assert str(err).startswith(f"{path}") and "\n" not in str(err)
+    else:  # the header's counts and rate still read its frames; the lost names are said to be lost
+        assert cap.n_frames == 4 and cap.n_markers == 3 and cap.meta["c3d_reader"] == "header"
+        assert any("POINT:USED" in w for w in cap.meta["warnings"])
+    # the parameters scrambled in place (the data where it was): the points read right from the header
+    data = bytearray(_written_c3d(tmp_path))
+    data[512 + 4 : 1024] = (bytes(range(256)) * 2)[:508]
+    path.write_bytes(bytes(data))
+    cap = read_capture(path)
+    np.testing.assert_allclose(cap.frames, _small().frames, atol=1e-4, equal_nan=True)
