@@ -22,7 +22,17 @@ fi
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e ".[test]"
+.venv/bin/python -m pip install -q -e ".[test,opensim]"
+# Blender as a Python module for the .glb import test, in an environment of its own (bpy pins numpy below 2);
+# FACEPUPPET_BLENDER=0 skips it, and so does a Python bpy has no wheel for
+if [ "${FACEPUPPET_BLENDER:-1}" != 0 ] && "$PY" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then
+  [ -x .venv-blender/bin/python ] || "$PY" -m venv .venv-blender
+  if .venv-blender/bin/python -m pip install -q "bpy==5.0.1"; then
+    export FACEPUPPET_BLENDER_PYTHON="$PWD/.venv-blender/bin/python"
+  else
+    echo "bpy could not be installed: the Blender test will skip"
+  fi
+fi
 # the Khronos glTF validator, for the .glb export test (Node.js and npm come with the machine)
 if command -v npm >/dev/null 2>&1; then
   npm install --prefix tools --no-package-lock --no-audit --no-fund --silent >/dev/null

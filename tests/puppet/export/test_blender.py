@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -23,9 +24,15 @@ from puppet.export import export_take
 from puppet.export.gltf import morph_face
 from puppet.takes.take import Take
 
+# a Python with bpy: this one, or the one FACEPUPPET_BLENDER_PYTHON names (scripts/test.sh makes .venv-blender,
+# since bpy pins numpy below 2); the script Blender runs needs only bpy and numpy, not this project
+BLENDER_PYTHON = os.environ.get("FACEPUPPET_BLENDER_PYTHON") or (
+    sys.executable if importlib.util.find_spec("bpy") is not None else ""
+)
+
 pytestmark = pytest.mark.skipif(
-    importlib.util.find_spec("bpy") is None,
-    reason="Blender (bpy) is not installed: pip install -e '.[blender]'",
+    not BLENDER_PYTHON or not Path(BLENDER_PYTHON).exists(),
+    reason="Blender (bpy) is not installed: pip install bpy, and set FACEPUPPET_BLENDER_PYTHON to that Python",
 )
 
 BLENDER_SCRIPT = r"""
@@ -68,7 +75,7 @@ FRAMES = (0, 13, 29)
 def _blender(glb: Path, rate: int, tmp_path: Path) -> dict:
     out = tmp_path / "blender.json"
     proc = subprocess.run(
-        [sys.executable, "-c", BLENDER_SCRIPT, str(glb), str(rate), json.dumps(list(FRAMES)), str(out)],
+        [BLENDER_PYTHON, "-c", BLENDER_SCRIPT, str(glb), str(rate), json.dumps(list(FRAMES)), str(out)],
         capture_output=True,
         text=True,
         timeout=300,
