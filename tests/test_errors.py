@@ -68,6 +68,7 @@ def test_the_message_carries_file_line_and_fix():
             "bytes.toml:2: not a text file",
         ),
         (["analyze", "{tmp}/bytes.toml", "--format", "trc"], "bytes.toml:2: not a text file"),
+        (["render", "-o", "{tmp}/x.gif"], "render cannot write a .gif file; write .png or .jpg"),
         (["anlyze"], "unknown command 'anlyze'; did you mean 'analyze'?"),
         (["preform", "--headless"], "did you mean 'perform'?"),
         (["xyzzy"], "the commands are analyze, analyse, convert"),

@@ -16,9 +16,12 @@ def cmd_render(args: argparse.Namespace) -> int:
     """Render a PNG of one frame or coefficient vector, or an MP4 of the whole capture, with no window."""
     from puppet.export.video import render_video
     from puppet.live.playback import playback_frames
-    from puppet.render.offscreen import OffscreenStudio, RenderError
+    from puppet.render.offscreen import IMAGE_FORMATS, OffscreenStudio, RenderError
 
     out = Path(args.output)
+    if out.suffix.lower() not in (".mp4", *IMAGE_FORMATS):
+        what = f"a {out.suffix} file" if out.suffix else "a file with no extension"
+        raise UsageError(f"{out}: render cannot write {what}; write .png or .jpg (one frame) or .mp4 (a video)")
     ses = stage_from(args)
     if args.window:
         return _render_window(args, ses, out)
@@ -134,7 +137,7 @@ def _render_character(args: argparse.Namespace, ses, out: Path) -> int:
                     f"{Path(ch.source).name} playing {ch.k} ARKit shapes"
                 )
             else:
-                from PIL import Image
+                from puppet.render.offscreen import save_image
 
                 if args.coeffs:
                     c = coeff_arg(args.coeffs, model.k)
@@ -144,7 +147,7 @@ def _render_character(args: argparse.Namespace, ses, out: Path) -> int:
                     c = ses.scores[args.frame]
                 c = model.clamp(c)
                 head = None if ses.head is None else ses.head[min(max(args.frame, 0), len(ses.head) - 1)]
-                Image.fromarray(draw(studio, c, head)).save(out, format="PNG")
+                save_image(out, draw(studio, c, head))
                 weights = ", ".join(f"{n} {w:.2f}" for n, w in zip(ch.targets, ch.weights(c), strict=True))
                 console().print(f"{out}: {Path(ch.source).name}: {weights}", soft_wrap=True)
     except RenderError as exc:
@@ -154,9 +157,7 @@ def _render_character(args: argparse.Namespace, ses, out: Path) -> int:
 
 def _render_window(args: argparse.Namespace, ses, out: Path) -> int:
     """The whole studio window (panel, both faces, status line) drawn offscreen to a PNG or an MP4."""
-    from PIL import Image
-
-    from puppet.render.offscreen import RenderError
+    from puppet.render.offscreen import RenderError, save_image
     from puppet.studio.window import StudioWindow
 
     try:
@@ -190,7 +191,7 @@ def _render_window(args: argparse.Namespace, ses, out: Path) -> int:
                     bar.advance()
             console().print(f"{out}: the studio window, {n} frames at {args.fps:g} fps")
         else:
-            Image.fromarray(win.snapshot()).save(out, format="PNG")
+            save_image(out, win.snapshot())
             console().print(f"{out}: the studio window at frame {win.state.playback.frame}")
     finally:
         win.close()

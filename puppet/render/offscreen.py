@@ -71,6 +71,18 @@ def release_egl_thread() -> None:
     egl.eglReleaseThread()
 
 
+IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG"}
+"""The picture formats a rendered frame is written in, by extension."""
+
+
+def save_image(path: str | Path, image: np.ndarray) -> None:
+    """Write an (H, W, 3) uint8 image in the format of ``path``'s extension (:data:`IMAGE_FORMATS`; PNG else)."""
+    from PIL import Image
+
+    fmt = IMAGE_FORMATS.get(Path(path).suffix.lower(), "PNG")
+    Image.fromarray(image).save(path, format=fmt, **({"quality": 92} if fmt == "JPEG" else {}))
+
+
 class OffscreenStudio:
     """Stills and videos of ``left`` (and ``right``, side by side) at ``size`` (width, height) pixels.
 
@@ -211,11 +223,10 @@ class OffscreenStudio:
         mode: str = "surface",
         markers: bool = False,
     ) -> Path:
-        """Render one frame and write it as a PNG; returns the path."""
-        from PIL import Image
-
+        """Render one frame and write it as the image its extension names (PNG, or JPEG for ``.jpg``/``.jpeg``;
+        anything else as PNG); returns the path."""
         path = Path(path)
-        Image.fromarray(self.render(coeffs, mode, markers)).save(path, format="PNG")
+        save_image(path, self.render(coeffs, mode, markers))
         return path
 
     def release(self) -> None:

@@ -42,6 +42,15 @@ def test_render_png_of_coefficients(egl, tmp_path):
     assert np.abs(a.astype(int) - b.astype(int)).mean() > 0.5
 
 
+def test_render_writes_the_format_its_extension_names(egl, tmp_path):
+    run("render", "-o", str(tmp_path / "a.jpg"), "--coeffs", "1", "--size", "160x120")
+    run("render", "-o", str(tmp_path / "a.png"), "--coeffs", "1", "--size", "160x120")
+    jpg, png = Image.open(tmp_path / "a.jpg"), Image.open(tmp_path / "a.png")
+    assert jpg.format == "JPEG" and png.format == "PNG" and jpg.size == png.size == (160, 120)
+    # the same picture, give or take JPEG's loss
+    assert np.abs(np.asarray(jpg).astype(int) - np.asarray(png).astype(int)).mean() < 6
+
+
 def test_render_mp4_has_the_right_frames_and_duration(egl, tmp_path):
     out = tmp_path / "take.mp4"
     run("render", "-o", str(out), "--capture", SYN, "--seconds", "1", "--fps", "24", "--size", "320x240")
