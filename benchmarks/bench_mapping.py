@@ -1,13 +1,17 @@
 """Per-frame cost of the mapping layer and the engine, against a plain-Python reference in the same run.
 
-Run from the repository root: ``python benchmarks/bench_mapping.py``. For 8, 16, 64 and 256 mapped controls (each
-with a curve and One Euro smoothing, as a real fader box), it times one frame of the engine: feed the frame's
-events, evaluate, clamp. The reference is the same transform written as naive per-control Python objects, so the
-ratio says what the vectorised evaluation buys. The target is under 50 microseconds a frame for 64 controls.
+Run from the repository root: ``python benchmarks/bench_mapping.py [--repeats N]``. For 8, 16, 64 and 256 mapped
+controls (each with a curve and One Euro smoothing, as a real fader box), it times one frame of the engine: take
+the frame's events (one per control), evaluate the mapping, clamp, hand out float32 coefficients. The reference is
+the same transform written as naive per-control Python objects fed the same events, timed interleaved with the
+engine so that both see the same load. The path column says how the mapping was compiled (generated scalar
+Python up to 32 channels; above, "hybrid": that code until the state is steady, then the numpy plan). Targets:
+8 controls at most 8 us, 64 at most 25 us, 256 at most 80 us, and faster than the naive reference at every size.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import time
 
@@ -20,8 +24,13 @@ from puppet.face.model import FaceModel
 from puppet.live.engine import Engine
 from puppet.live.mapping import parse_mapping
 
+SIZES = (8, 16, 64, 256)
+TARGETS_US = {8: 8.0, 64: 25.0, 256: 80.0}
+"""Upper bounds on the engine frame's median, in microseconds (16 controls: only faster than naive)."""
+
 
 def mapping_text(n: int, k: int) -> str:
+    """A fader box of ``n`` controls on ``k`` components: linear, expo and s-curve in turn, all smoothed."""
     parts = ["version = 1"]
     curves = ["linear", "expo", "s-curve"]
     for i in range(n):
@@ -35,8 +44,8 @@ def mapping_text(n: int, k: int) -> str:
 class NaiveChannel:
     """The reference: one Python object per control, as a first implementation would write it."""
 
-    def __init__(self, curve: str) -> None:
-        self.curve, self.value, self.x, self.dx = curve, 0.5, None, 0.0
+    def __init__(self, curve: str, target: int) -> None:
+        self.curve, self.target, self.value, self.x, self.dx = curve, target, 0.5, None, 0.0
 
     def frame(self, dt: float) -> float:
         u = min(max(self.value, 0.0), 1.0)
@@ -56,63 +65,88 @@ class NaiveChannel:
         return self.x
 
 
-def median_us(fn, repeats: int = 2000) -> float:
-    for _ in range(200):
-        fn()
-    times = []
+class NaiveEngine:
+    """The naive frame: each event sets its control's object, each object runs, the sum is clamped."""
+
+    def __init__(self, n: int, k: int, model: FaceModel) -> None:
+        curves = ["linear", "expo", "s-curve"]
+        self.by_key = {("box", f"c{i}"): NaiveChannel(curves[i % 3], i % k) for i in range(n)}
+        self.chans = list(self.by_key.values())
+        self.k, self.model = k, model
+
+    def step(self, events: list, dt: float) -> np.ndarray:
+        for ev in events:
+            ch = self.by_key.get((ev.device, ev.control))
+            if ch is not None and math.isfinite(ev.value):
+                ch.value = ev.value
+        out = np.zeros(self.k)
+        for ch in self.chans:
+            out[ch.target] += ch.frame(dt)
+        return self.model.clamp(out).astype(np.float32)
+
+
+def interleaved_medians(fns: list, repeats: int, block: int = 20) -> list[float]:
+    """Median microseconds per call of each function, timed in alternating blocks of ``block`` calls."""
+    for fn in fns:
+        for _ in range(200):
+            fn()
+    times: list[list[float]] = [[] for _ in fns]
     for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return float(np.median(times) * 1e6)
+        for i, fn in enumerate(fns):
+            t = time.perf_counter()
+            for _ in range(block):
+                fn()
+            times[i].append((time.perf_counter() - t) / block)
+    return [float(np.median(ts) * 1e6) for ts in times]
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=300, help="timed blocks of 20 frames per function")
+    args = ap.parse_args()
     rng = np.random.default_rng(0)
     k = 20
     X = rng.standard_normal((400, k)) @ rng.standard_normal((k, 117))
     model = FaceModel.fit(X, k=k)
-    table = Table(title="one engine frame: feed the frame's events, evaluate the mapping, clamp (median)")
-    for col in ("controls", "evaluate us", "engine frame us", "naive Python us", "naive / engine"):
+    table = Table(title="one engine frame: take the frame's events, evaluate the mapping, clamp (median us)")
+    for col in ("controls", "path", "evaluate", "engine frame", "naive Python", "naive / engine", "target"):
         table.add_column(col, justify="right")
-    result64 = None
-    for n in (8, 16, 64, 256):
+    verdicts = []
+    for n in SIZES:
         eng = Engine(model, parse_mapping(mapping_text(n, k)), rate=60)
-        frame = [0]
+        naive = NaiveEngine(n, k, model)
         # the events are made by the device threads, not the frame loop: build them beforehand
         pool = [
             [ControlEvent("box", f"c{i}", 0.5 + 0.4 * math.sin(f / 60 + i), f / 60) for i in range(n)]
             for f in range(240)
         ]
+        frame = [0, 0]
 
         def engine_frame(eng=eng, pool=pool, frame=frame):
             frame[0] += 1
             eng.step(pool[frame[0] % len(pool)], frame[0] / 60)
 
-        chans = [NaiveChannel(["linear", "expo", "s-curve"][i % 3]) for i in range(n)]
-        out = np.zeros(k)
+        def naive_frame(naive=naive, pool=pool, frame=frame):
+            frame[1] += 1
+            naive.step(pool[frame[1] % len(pool)], 1 / 60)
 
-        def naive_frame(chans=chans, frame=frame, out=out):
-            frame[0] += 1
-            t = frame[0] / 60
-            out[:] = 0
-            for i, ch in enumerate(chans):
-                ch.value = 0.5 + 0.4 * math.sin(t + i)
-                out[i % k] += ch.frame(1 / 60)
-            model.clamp(out)
-
-        e_us, n_us = median_us(engine_frame), median_us(naive_frame)
         st = eng.state
-        ev_us = median_us(lambda st=st: st.evaluate(1 / 60))
-        if n == 64:
-            result64 = e_us
-        table.add_row(str(n), f"{ev_us:.1f}", f"{e_us:.1f}", f"{n_us:.1f}", f"{n_us / e_us:.2f}")
+        e_us, n_us, ev_us = interleaved_medians(
+            [engine_frame, naive_frame, lambda st=st: st.values(1 / 60)], args.repeats
+        )
+        target = TARGETS_US.get(n)
+        ok = e_us < n_us and (target is None or e_us <= target)
+        verdicts.append((n, e_us, n_us, target, ok))
+        table.add_row(
+            str(n), st.path, f"{ev_us:.1f}", f"{e_us:.1f}", f"{n_us:.1f}", f"{n_us / e_us:.2f}",
+            (f"<= {target:g}" if target else "< naive") + (" met" if ok else " NOT met"),
+        )  # fmt: skip
     Console().print(table)
-    print("evaluate: the mapping alone over every channel; engine frame: taking the frame's events")
-    print("(one per control), the mapping, the clamp; naive: the same transform as one Python object per control")
-    print(
-        f"target: under 50 us a frame for 64 controls: {'met' if result64 < 50 else 'not met'} ({result64:.1f} us)"
-    )
+    print("evaluate: the mapping alone over every channel; engine frame: the frame's events (one per control),")
+    print("the mapping, the clamp, float32; naive: the same transform as one Python object per control")
+    for n, e_us, n_us, target, ok in verdicts:
+        want = f"at most {target:g} us and faster than naive" if target else "faster than naive"
+        print(f"{n:>4} controls: {e_us:.1f} us (naive {n_us:.1f} us), {want}: {'met' if ok else 'not met'}")
 
 
 if __name__ == "__main__":

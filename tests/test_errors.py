@@ -69,6 +69,9 @@ def test_the_message_carries_file_line_and_fix():
         ),
         (["analyze", "{tmp}/bytes.toml", "--format", "trc"], "bytes.toml:2: not a text file"),
         (["render", "-o", "{tmp}/x.gif"], "render cannot write a .gif file; write .png or .jpg"),
+        (["analyze", "{tmp}/still.trc"], "nothing moves"),
+        (["analyze", "{tmp}/unseen.trc", "--keep-unseen"], "markers never seen in the capture: VIRT1"),
+        (["analyze", "{tmp}/unseen.trc", "--rigid", "NOPE"], "--rigid names markers the capture does not have: NOPE"),
         (["anlyze"], "unknown command 'anlyze'; did you mean 'analyze'?"),
         (["preform", "--headless"], "did you mean 'perform'?"),
         (["xyzzy"], "the commands are analyze, analyse, convert"),
@@ -77,12 +80,33 @@ def test_the_message_carries_file_line_and_fix():
 )
 def test_the_cli_turns_every_error_into_one_line_and_exit_2(argv, says, tmp_path, capsys):
     (tmp_path / "bytes.toml").write_bytes(b"version = 1\n\xff\xfe")
+    _capture_files(tmp_path)
     os.mkfifo(tmp_path / "fifo.toml")  # a pipe nobody writes to: reading it would hang
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("facepuppet: error: ") and says in lines[0], err
+
+
+def _capture_files(tmp_path) -> None:
+    """still.trc (nothing moves) and unseen.trc (two markers never seen), from the synthetic capture."""
+    import numpy as np
+
+    from puppet.capture.formats import read_capture, write_capture
+    from puppet.resources import synthetic_capture_path
+
+    cap = read_capture(synthetic_capture_path())
+    write_capture(cap.copy(frames=np.repeat(cap.frames[:1], 30, axis=0)), tmp_path / "still.trc")
+    frames = np.concatenate([cap.frames[:200], np.full((200, 1, 3), np.nan)], axis=1)
+    write_capture(cap.copy(frames=frames, names=[*cap.names, "VIRT1"]), tmp_path / "unseen.trc")
+
+
+def test_a_marker_never_seen_is_dropped_with_one_line(tmp_path, capsys):
+    _capture_files(tmp_path)
+    assert main(["analyze", str(tmp_path / "unseen.trc")]) == 0
+    out = capsys.readouterr().out
+    assert "dropped 1 marker(s) never seen in the capture: VIRT1" in out and "39 markers" not in out
 
 
 def test_usage_errors_are_also_value_errors():

@@ -53,6 +53,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
                 do_clean=not args.no_fill,
                 stabilise_head=not args.no_stabilise,
                 rigid=rigid,
+                drop_unseen=not args.keep_unseen,
             )
         except ValueError as exc:
             raise UsageError(f"{path}: {exc}") from None
@@ -62,6 +63,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     con.print(
         f"[bold]{path.name}[/]: {cap.n_frames} frames, {cap.n_markers} markers, {cap.rate:g} fps, {cap.units}"
     )
+    dropped = model.metadata.get("dropped") or []
+    if dropped:
+        named = ", ".join(dropped[:12]) + (f" and {len(dropped) - 12} more" if len(dropped) > 12 else "")
+        con.print(f"dropped {len(dropped)} marker(s) never seen in the capture: {named} (--keep-unseen refuses)")
     con.print(f"filled: {result.fill.summary()}")
     for name, (ngaps, nframes) in sorted(result.fill.by_marker().items()):
         methods = sorted({g.method for g in result.fill.gaps if g.marker == name})
@@ -209,6 +214,11 @@ def add_commands(sub) -> None:
     a.add_argument("-k", type=int, help="number of components (default: enough for --variance)")
     a.add_argument("--variance", type=float, default=0.99, help="variance fraction to keep (default 0.99)")
     a.add_argument("--rigid", help="comma-separated rigid markers for head stabilisation")
+    a.add_argument(
+        "--keep-unseen",
+        action="store_true",
+        help="refuse markers never seen in the capture instead of dropping them",
+    )
     a.add_argument("--no-stabilise", action="store_true", help="keep head motion in the data")
     a.add_argument("--no-fill", action="store_true", help="do not fill gaps (fails when markers are missing)")
     a.add_argument(

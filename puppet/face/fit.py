@@ -67,13 +67,42 @@ def build_model(
     do_clean: bool = True,
     stabilise_head: bool = True,
     rigid: list[str] | None = None,
+    drop_unseen: bool = True,
 ) -> tuple[FaceModel, CleanResult]:
-    """Clean a capture, fit its PCA face and fill in the metadata a saved model carries."""
+    """Clean a capture, fit its PCA face and fill in the metadata a saved model carries.
+
+    Markers the capture never sees (virtual or phantom labels, common in Vicon and Motion Analysis files) are
+    dropped first, and named in ``metadata["dropped"]``; with ``drop_unseen`` False they are an error. A capture in
+    which nothing moves is an error, as is a ``rigid`` name the capture does not have."""
+    if rigid:
+        unknown = [r for r in rigid if r not in capture.names]
+        if unknown:
+            known = ", ".join(capture.names[:40]) + (", ..." if capture.n_markers > 40 else "")
+            raise ValueError(
+                f"--rigid names markers the capture does not have: {', '.join(unknown)}; it has {known}"
+            )
+    unseen = [capture.names[m] for m in np.flatnonzero(capture.missing.all(axis=0))]
+    if unseen and len(unseen) == capture.n_markers:
+        raise ValueError("no marker is seen in any frame: nothing to fit")
+    if unseen and not drop_unseen:
+        raise ValueError(
+            f"markers never seen in the capture: {', '.join(unseen)} (leave out --keep-unseen to drop them)"
+        )
+    if unseen:
+        keep = [i for i in range(capture.n_markers) if capture.names[i] not in set(unseen)]
+        capture = capture.copy(frames=capture.frames[:, keep], names=[capture.names[i] for i in keep])
     result = clean(capture, fill=do_clean, stabilise_head=stabilise_head, rigid=rigid)
     cap = result.capture
     if cap.missing.any():
         bad = [cap.names[m] for m in np.flatnonzero(cap.missing.any(axis=0))]
-        raise ValueError(f"markers still missing after cleaning (never seen in the capture?): {', '.join(bad)}")
+        why = "gaps left unfilled (--no-fill)" if not do_clean else "gaps cleaning could not fill"
+        raise ValueError(f"markers with {why}: {', '.join(bad)}")
+    flat = cap.flat()
+    spread = float(np.nanmax(np.nanstd(flat, axis=0))) if len(flat) > 1 else 0.0
+    if not spread > 1e-9 * max(float(np.nanmax(np.abs(flat))), 1.0):
+        raise ValueError(
+            f"nothing moves: every marker holds still over the {cap.n_frames} frames; PCA needs motion"
+        )
     layout = layout_for(cap.names)
     meta: dict = {
         "format_version": FORMAT_VERSION,
@@ -85,6 +114,7 @@ def build_model(
         "n_source_frames": cap.n_frames,
         "fill": result.fill.summary(),
         "stabilised_on": result.stabilised_on,
+        "dropped": unseen,
         "links": links_by_name(layout) if layout else [],
         "layout": layout_to_json(layout) if layout else None,
     }

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +53,26 @@ def chi_quantile(k: int, p: float = 0.9973) -> float:
     from scipy.special import gammaincinv
 
     return float(np.sqrt(2.0 * gammaincinv(k / 2.0, p)))
+
+
+def clamp_list(c: list[float], limits: list[float], max_norm: float) -> list[float]:
+    """:meth:`FaceModel.clamp` of one (k,) frame as plain floats: each value inside +-limits, then the whole
+    inside ``max_norm``. The same operations in the same order; the squared norm is summed in order, where
+    BLAS may pair the terms differently, so the two agree to rounding."""
+    out = []
+    put = out.append
+    n2 = 0.0
+    for v, m in zip(c, limits, strict=True):
+        if v < -m:
+            v = -m
+        if v > m:
+            v = m
+        n2 += v * v
+        put(v)
+    if n2 > max_norm * max_norm:
+        f = max_norm / math.sqrt(n2)
+        out = [v * f for v in out]
+    return out
 
 
 def _flip_signs(components: np.ndarray) -> np.ndarray:
@@ -385,6 +406,11 @@ class FaceModel:
         scale = np.where(norm > self.max_norm, self.max_norm / np.maximum(norm, 1e-300), 1.0)
         out *= scale[..., None]
         return out
+
+    def clamp_values(self, c: list[float]) -> list[float]:
+        """:meth:`clamp` for one frame held as a list of floats (the engine's scalar path, where a numpy call
+        costs more than the whole clamp): the same limits and operations, equal to rounding."""
+        return clamp_list(c, self.limits.tolist(), self.max_norm)
 
     def in_valid_space(self, c: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         """True where coefficients lie inside the per-component limits and the Mahalanobis limit."""

@@ -3,7 +3,14 @@
 Each frame drains the events that arrived up to its time, applies them (the latest value of a continuous
 control, every edge of a button, the sum of an encoder's steps), evaluates the mapping with the fixed frame
 period and clamps the result into the valid space. Time comes from an injected clock and the frame period is
-fixed, so replaying a timestamped event log gives bit-identical coefficients. No GL or device import lives here.
+fixed, so replaying a timestamped event log gives bit-identical coefficients. An event whose value is NaN or
+infinite is dropped (counted per device), so the frame is the one the other events give. No GL or device import
+lives here.
+
+A frame is a few microseconds of Python: events whose controls each drive one plain channel are written straight
+into the mapping's raw values, and the mapping's compiled frame (:mod:`puppet.live.evaluator`) clamps and hands
+out the float32 coefficients itself; the general way (status events, buttons, encoders, controls driving several
+channels, a non-finite value) takes the same events to the same values.
 """
 
 from __future__ import annotations
@@ -18,8 +25,10 @@ import numpy as np
 from devices.events import STATUS
 from puppet.errors import UsageError
 from puppet.face.model import FaceModel
-from puppet.live.evaluator import MappingState
+from puppet.live.evaluator import Limits, MappingState
 from puppet.live.mapping import Mapping
+
+_F32 = np.float32
 
 LATENCY_FRAMES = 20_000
 """Latency figures cover the most recent frames only, so a long session's memory stays bounded."""
@@ -30,49 +39,76 @@ MAX_CATCH_UP = 0.25
 """Seconds the engine catches up at most after a stall; older steps are skipped and counted as late."""
 
 
+LATENCY_EVENTS = 200_000
+"""And at most this many events' latencies, so that a frame of hundreds of events cannot hold much memory."""
+
+
 @dataclass
 class FrameStats:
     """Per-frame figures: how many events a frame used and how late they were (event time to frame time), the
-    latencies over the most recent :data:`LATENCY_FRAMES` frames."""
+    latencies over the most recent :data:`LATENCY_FRAMES` frames and at most :data:`LATENCY_EVENTS` events (a
+    sixteenth more between trims), and the non-finite values dropped: ``nonfinite`` events per device,
+    ``nonfinite_coefficients`` coefficients the mapping produced non-finite and replaced by the base."""
 
     chunks: deque = field(default_factory=lambda: deque(maxlen=LATENCY_FRAMES))
     events: int = 0
     frames: int = 0
     late_frames: int = 0
+    nonfinite: dict[str, int] = field(default_factory=dict)
+    nonfinite_coefficients: int = 0
+    next_trim: int = LATENCY_EVENTS
+    """The event count at which :meth:`trim` runs next."""
 
-    def add(self, ran: float, stamps: list[float]) -> None:
-        """Record one frame's events: the time it ran and each event's time (latencies are worked out when
-        asked for, off the frame loop)."""
-        self.chunks.append((ran, stamps))
-        self.events += len(stamps)
+    def add(self, ran: float, events: Sequence) -> None:
+        """Record one frame's events: the time it ran and the events themselves (kept by reference; their
+        times are read when the latencies are asked for, off the frame loop)."""
+        self.chunks.append((ran, events, self.events))
+        self.events += len(events)
+        if self.events > self.next_trim:
+            self.trim()
+
+    def trim(self) -> None:
+        """Forget the oldest frames beyond :data:`LATENCY_EVENTS` events (in one go, now and then; each frame
+        notes how many events came before it, so what is held is a subtraction)."""
+        chunks = self.chunks
+        while len(chunks) > 1 and self.events - chunks[0][2] > LATENCY_EVENTS:
+            chunks.popleft()
+        self.next_trim = chunks[0][2] + LATENCY_EVENTS + LATENCY_EVENTS // 16
 
     @property
     def latencies(self) -> np.ndarray:
         """Every event's latency in seconds (the time its frame ran minus its own), in arrival order."""
         if not self.chunks:
             return np.zeros(0)
-        return np.concatenate([np.maximum(ran - np.asarray(st), 0.0) for ran, st in self.chunks])
+        return np.concatenate(
+            [
+                np.maximum(ran - np.array([ev.t for ev in evs], dtype=np.float64), 0.0)
+                for ran, evs, _ in self.chunks
+            ]
+        )
 
     def summary(self) -> dict[str, float]:
-        """Median, p99 and max latency in milliseconds, and the counts."""
+        """Median, p99 and max latency in milliseconds, and the counts (the non-finite ones when there were)."""
+        out: dict[str, float] = {"frames": self.frames, "events": self.events, "late_frames": self.late_frames}
+        if self.nonfinite:
+            out["nonfinite_events"] = sum(self.nonfinite.values())
+        if self.nonfinite_coefficients:
+            out["nonfinite_coefficients"] = self.nonfinite_coefficients
         if not self.chunks:
-            return {"frames": self.frames, "events": self.events, "late_frames": self.late_frames}
+            return out
         lat = self.latencies * 1000.0
-        return {
-            "frames": self.frames,
-            "events": self.events,
-            "late_frames": self.late_frames,
-            "median_ms": float(np.median(lat)),
-            "p99_ms": float(np.percentile(lat, 99)),
-            "max_ms": float(lat.max()),
-        }
+        out.update(median_ms=float(np.median(lat)), p99_ms=float(np.percentile(lat, 99)), max_ms=float(lat.max()))
+        return out
 
 
 class Engine:
     """A fixed-rate evaluator of a mapping on a face model.
 
     ``step(events, t)`` is the pure core: it applies ``events`` and returns the frame's coefficients (float32,
-    clamped). ``base`` (k,) is what undriven components show (zero: the mean face).
+    clamped). ``base`` (k,) is what undriven components show (zero: the mean face). ``path`` chooses how the
+    mapping is compiled (see :class:`~puppet.live.evaluator.MappingState`; by default by its size). ``stats``
+    holds the latencies and the non-finite values dropped (``stats.nonfinite``, per device) or replaced
+    (``stats.nonfinite_coefficients``), for a status line to show.
     """
 
     def __init__(
@@ -82,6 +118,7 @@ class Engine:
         rate: float = 60.0,
         clamp: bool = True,
         poses: dict[str, np.ndarray] | None = None,
+        path: str = "auto",
     ) -> None:
         if not 1.0 <= rate <= MAX_RATE:
             raise UsageError(f"the engine's frame rate must be between 1 and {MAX_RATE:g} Hz, got {rate:g}")
@@ -90,44 +127,148 @@ class Engine:
         self.rate = float(rate)
         self.period = 1.0 / self.rate
         self.clamp = clamp
-        self.state = MappingState(mapping, model.k, poses)
+        self.state = state = MappingState(mapping, model.k, poses, path=path)
+        state.prepare(self.period)
         self.driven = mapping.driven_components(model.k)
         self.base = np.zeros(model.k)
         self.stats = FrameStats()
         self.status: dict[str, float] = {}
-        self.last_values: dict[tuple[str, str], float] = {}
+        self._last_events: dict[str, object] = {}
+        self._scanned: tuple | None = None
         self.coefficients = np.zeros(model.k, dtype=np.float32)
+        self._limits = Limits.of(model.limits, model.max_norm)
+        state.on_replaced = self._replaced
         self._next_t: float | None = None
         self._pending: list = []
+
+    @property
+    def base(self) -> np.ndarray:
+        """(k,) what undriven components show (zero: the mean face), and what replaces a coefficient the
+        mapping produced non-finite. Read-only: assign a new vector to change it."""
+        return self._base
+
+    @base.setter
+    def base(self, value: np.ndarray) -> None:
+        b = np.array(value, dtype=np.float64).reshape(self.model.k)
+        b.flags.writeable = False
+        self._base = b
+        self._base_any = bool(b.any())
+        self._plain = self._clamp and not self._base_any
+        self.state.fallback = b
+
+    def _replaced(self, count: int) -> None:
+        self.stats.nonfinite_coefficients += count
+
+    @property
+    def last_events(self) -> dict[str, object]:
+        """The last event (other than a status, with a finite value) each device sent, for the status line:
+        worked out from the frames' events when asked, so that the frame loop does not pay for it."""
+        chunks = self.stats.chunks
+        if chunks and chunks[-1] is not self._scanned:
+            found: dict[str, object] = {}
+            for chunk in reversed(chunks):  # the frames since the last look, newest first
+                if chunk is self._scanned:
+                    break
+                for ev in reversed(chunk[1]):
+                    if ev.device not in found and ev.control != STATUS and ev.value - ev.value == 0.0:
+                        found[ev.device] = ev
+            self._scanned = chunks[-1]
+            found.update((d, ev) for d, ev in self._last_events.items() if d not in found)
+            self._last_events = found
+        return self._last_events
+
+    @property
+    def last_values(self) -> dict[tuple[str, str], float]:
+        """``(device, control) -> value`` of the last event each device sent (what the status line shows)."""
+        return {(dev, ev.control): ev.value for dev, ev in self.last_events.items()}
 
     def step(self, events: Iterable, t: float, now: float | None = None) -> np.ndarray:
         """One frame at time ``t``: apply ``events`` (ControlEvent-like: device, control, value, t, kind) in
         order and return the clamped (k,) float32 coefficients. ``now`` is the clock's reading when the frame
-        really ran (the latency figures use it; the coefficients never do)."""
-        ran = t if now is None else now
-        events = events if isinstance(events, list) else list(events)
+        really ran (the latency figures use it; the coefficients never do). Events with a non-finite value are
+        dropped (counted per device in ``stats.nonfinite``), as if they had never been sent."""
+        if type(events) is not tuple:
+            events = tuple(events)
         state = self.state
-        # the common case in one pass: the latest value of each continuous control
-        latest = {(ev.device, ev.control): ev.value for ev in events if ev.kind == "continuous"}
+        stats = self.stats
+        if self._plain:  # clamped, on a zero base: the mapping's own frame does it all
+            lim = self._limits
+            model = self.model
+            if lim.source is not model.limits or lim.max_norm != model.max_norm or state._dt != self.period:
+                lim = self._refresh()
+            if events:
+                fused = state.frame_events
+                if fused is not None:
+                    c = fused(events, lim)
+                    if c is None:  # not the fast way: nothing was changed
+                        self._feed(events)
+                        c = state._impl.run(lim)
+                else:
+                    if not state.feed_events_fast(events):
+                        self._feed(events)
+                    c = state._impl.run(lim)
+            else:
+                c = state._impl.run(lim)
+        else:
+            if events and not state.feed_events_fast(events):
+                self._feed(events)
+            vals = state.values(self.period)
+            if self._base_any:
+                vals = np.where(self.driven, vals, self._base)
+            c = np.asarray(self.model.clamp(np.asarray(vals, dtype=np.float64)) if self._clamp else vals, _F32)
+        if events:
+            stats.chunks.append((t if now is None else now, events, stats.events))  # stats.add, written out
+            stats.events += len(events)
+            if stats.events > stats.next_trim:
+                stats.trim()
+        self.coefficients = c
+        stats.frames += 1
+        return c
+
+    def _refresh(self) -> Limits:
+        """The model's valid space as the frame reads it (again, after ``set_limits``), the period prepared."""
+        model = self.model
+        self._limits = lim = Limits.of(model.limits, model.max_norm)
+        self.state.prepare(self.period)
+        return lim
+
+    @property
+    def clamp(self) -> bool:
+        """Whether frames are clamped into the model's valid space."""
+        return self._clamp
+
+    @clamp.setter
+    def clamp(self, on: bool) -> None:
+        self._clamp = bool(on)
+        self._plain = self._clamp and not getattr(self, "_base_any", False)
+
+    def _feed(self, events: Sequence) -> None:
+        """The general way into the mapping: drop non-finite values, then every status event, button edge and
+        encoder step in order, then the latest value of each continuous control."""
+        if not all(ev.value - ev.value == 0.0 for ev in events):
+            bad = self.stats.nonfinite
+            keep = []
+            for ev in events:
+                if ev.value - ev.value == 0.0:
+                    keep.append(ev)
+                else:
+                    bad[ev.device] = bad.get(ev.device, 0) + 1
+            events = keep
+        state = self.state
+        latest: dict[tuple[str, str], float] = {}
+        for ev in events:  # the latest value of each control, in the order of those last values
+            if ev.kind == "continuous":
+                key = (ev.device, ev.control)
+                latest.pop(key, None)
+                latest[key] = ev.value
         if len(latest) < len(events):  # status events, button edges and encoder steps, in order
             for ev in events:
                 if ev.control == STATUS:
                     self.status[ev.device] = ev.value
                 elif ev.kind != "continuous":
-                    self.last_values[(ev.device, ev.control)] = ev.value
                     state.feed(ev.device, ev.control, ev.value, ev.kind)
         if latest:
-            self.last_values.update(latest)
             state.feed_latest(latest)
-        if events:
-            self.stats.add(ran, [ev.t for ev in events])
-        mapped = self.state.evaluate(self.period)
-        c = np.where(self.driven, mapped, self.base) if self.base.any() else mapped
-        if self.clamp:
-            c = self.model.clamp(c)
-        self.coefficients = c.astype(np.float32)
-        self.stats.frames += 1
-        return self.coefficients
 
     def replay(self, events: Sequence, t0: float | None = None, seconds: float | None = None) -> np.ndarray:
         """Run the frames a timestamped event list spans (or ``seconds`` of them) and return (F, k) coefficients.

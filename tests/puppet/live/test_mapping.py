@@ -287,3 +287,19 @@ def test_device_filter():
     m = one('control = "cc1"\ndevice = "nano"\ntarget = "pc1"\noutput = [0.0, 1.0]')
     assert run(m, [("other", "cc1", 1.0)])[0][0] == 0.0
     assert run(m, [("nanoKONTROL2 MIDI 1", "cc1", 1.0)])[0][0] == 1.0
+
+
+def test_no_text_of_a_mapping_reaches_the_code_it_compiles_to():
+    # a mapping is data: its names go to lookups, never into the generated frame code (not even a comment)
+    text = (
+        'version = 1\n[poses]\nevil = { pc1 = 1.0 }\n'
+        '[[map]]\ncontrol = "a\\"); __import__(\'os\').system(\'echo PWNED\') #"\ntarget = "pc1"\n'
+        'smoothing = { min_cutoff = 1.0 }\n'
+        '[[map]]\ncontrol = "PWNED2"\ndevice = "PWNED3"\ntarget = "pose:evil"\nbutton = "toggle"\n'
+    )
+    m = parse_mapping(text, "evil.toml", k=3)
+    for path in ("scalar", "numpy", "hybrid"):
+        st = MappingState(m, 3, path=path)
+        st.feed("dev", "a\"); __import__('os').system('echo PWNED') #", 0.5)
+        st.evaluate(1 / 60)
+        assert "PWNED" not in st.source() and "evil" not in st.source(), path
