@@ -192,3 +192,27 @@ def test_writer_refuses_bad_frames(tmp_path):
     with pytest.raises(ValueError, match="3 coefficients"):
         w.write_frame(0.0, np.zeros(4))
     w.close()
+
+
+def test_a_replay_with_nan_and_inf_records_every_frame_and_exits_0(tmp_path, capsys):
+    import json
+
+    from puppet.cli.main import main
+    from puppet.takes.journal import read_journal
+
+    log = tmp_path / "log.jsonl"
+    lines = []
+    for i in range(60):
+        value = [0.25, float("nan"), 0.75, float("inf"), float("-inf")][i % 5]
+        ev = {"device": "replay", "control": "fader1", "value": value, "t": i / 60.0, "kind": "continuous"}
+        lines.append(json.dumps(ev))  # NaN and Infinity literals, as Python's json writes them
+    lines.append(json.dumps({"device": "replay", "control": "fader2", "value": None, "nonfinite": "nan", "t": 0.5}))
+    log.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "nan.take"
+    argv = ["record", "--device", f"replay://{log}", "--mapping", "sim_default", "--seconds", "1", "-o", str(out)]
+    assert main(argv) == 0
+    take, complete, _ = read_journal(out)
+    assert complete and take.n_frames == 60 and np.isfinite(take.coeffs).all()
+    # the odd values are kept in the take's events, flagged, as they came
+    values = [e.value for e in take.events if e.control == "fader1"]
+    assert any(v != v for v in values) and float("inf") in values
