@@ -601,10 +601,16 @@ def _pieces(doc: _Doc) -> tuple[list[_Piece], dict[int, np.ndarray]]:
                 return _target_delta(doc, prim, j, n, cache)
 
             found: dict[str, np.ndarray] = {}
+            halves: dict[str, list[np.ndarray]] = {}
             for j, name in enumerate(names[: len(prim.targets or [])]):
                 arkit = canonical(name)
                 if arkit is not None and arkit not in found:
                     found[arkit] = delta(j)
+                elif arkit is None and (whole := _unsplit(name)) is not None:
+                    halves.setdefault(whole, []).append(delta(j))  # e.g. browInnerUp_L: half of BrowInnerUp
+            for whole, parts in halves.items():
+                if whole not in found:
+                    found[whole] = np.sum(parts, axis=0)
             for arkit, binds in vrm.items():
                 if arkit in found:
                     continue
@@ -640,6 +646,17 @@ def _face_box(vertices: np.ndarray, comps: np.ndarray) -> tuple[np.ndarray, ...]
     grow_lo = np.array([0.25 * size[0], 0.05 * size[1], 0.0])
     grow_hi = np.array([0.25 * size[0], 0.40 * size[1], 0.0])
     return lo, hi, np.maximum(lo - grow_lo, lo_all), np.minimum(hi + grow_hi, hi_all)
+
+
+def _unsplit(name: str) -> str | None:
+    """The ARKit shape a one-sided target is half of, where ARKit has one shape for both sides (a rig's
+    ``browInnerUp_L``, ``cheekPuff_R``: ARKit's BrowInnerUp, CheekPuff); None for any other name."""
+    for side in ("_L", "_R", "Left", "Right", "_l", "_r"):
+        if name.endswith(side) and len(name) > len(side):
+            whole = canonical(name[: -len(side)])
+            if whole is not None and not whole.endswith(("Left", "Right")):
+                return whole
+    return None
 
 
 def load_character(path: str | Path) -> Character:

@@ -215,3 +215,23 @@ def test_an_unreadable_or_malformed_file_is_an_error_naming_it(avatar, tmp_path,
     assert str(err.value).startswith(str(path)) and "\n" not in str(err.value)
     with pytest.raises(CharacterError, match="no such character file"):
         load_character(tmp_path / "absent.glb")
+
+
+def test_our_own_glb_export_of_a_take_plays_back_as_a_character(tmp_path):
+    # the shipped head exported with its expression shapes (named as the rig names them: browInnerUp_L ...),
+    # then loaded back as a character: the halves of BrowInnerUp and CheekPuff make the whole shapes
+    import numpy as np
+
+    from puppet.export import export_take
+    from puppet.face.character import load_character
+    from puppet.live.stage import open_stage
+    from puppet.takes.take import Take
+
+    model = open_stage().model
+    take = Take(np.arange(3) / 60.0, np.zeros((3, model.k), np.float32), metadata={"rate": 60.0, "k": model.k})
+    path = export_take(take, tmp_path / "head.glb", model, progress=False)
+    ch = load_character(path).bind(model)
+    assert {"JawOpen", "BrowInnerUp", "CheekPuff", "EyeBlinkLeft"} <= set(ch.targets)
+    assert len(ch.targets) >= 50 and "TongueOut" in ch.missing
+    w = ch.weights(np.r_[2.0, np.zeros(model.k - 1)])
+    assert w[ch.targets.index("JawOpen")] > 0.2  # PC1 opens the jaw
