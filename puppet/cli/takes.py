@@ -111,6 +111,14 @@ def cmd_record(args: argparse.Namespace) -> int:
         f"journal: {result.journal.bytes / 1e6:.2f} MB in {result.journal.flushes} flushes, "
         f"worst flush interval {result.journal.max_flush_gap_s * 1000:.1f} ms"
     )
+    bad = rig.engine.stats.nonfinite
+    if bad or rig.engine.stats.nonfinite_coefficients:
+        what = ", ".join(f"{dev} {n}" for dev, n in sorted(bad.items())) or "none from devices"
+        con.print(
+            f"warning: non-finite values (NaN, inf) dropped: {what}; "
+            f"{rig.engine.stats.nonfinite_coefficients} coefficients replaced by the base (no frame lost)",
+            style="yellow", markup=False, soft_wrap=True,
+        )  # fmt: skip
     for err in senders.new_errors():
         con.print(f"warning: {err}", style="yellow", markup=False, soft_wrap=True)
     for line in senders.summary():

@@ -153,6 +153,7 @@ class StudioWindow:
             scores = np.zeros((1, model.k), dtype=np.float32)
         self.state = StudioState(model, Playback(np.asarray(scores, dtype=np.float32), rate))
         self.rig = rig  # a puppet.live.LiveRig: devices, their mapping and the engine
+        self._nonfinite_said: set[str] = set()
         self.senders = senders  # puppet.export.send.Senders: each drawn frame goes out live (--send)
         self.capture_head = head  # (N, 3) yaw, pitch, roll of the capture's head, sent with its frames
         from puppet.takes.library import take_metadata
@@ -350,6 +351,11 @@ class StudioWindow:
         if self.rig is not None:
             self.state.live = self.rig.poll()
             self.state.live_mask = self.rig.active
+            # a device that sends NaN or infinities: its values are dropped; said once per device
+            for dev in self.rig.engine.stats.nonfinite:
+                if dev not in self._nonfinite_said:
+                    self._nonfinite_said.add(dev)
+                    self.say(f"{dev} sent a non-finite value (NaN or inf): dropped, and counted", seconds=6.0)
 
     def _fader_key(self, event, down: bool) -> bool:
         """Keys 1-8 play the keyboard fader box when one is open (Shift lowers); True when used."""

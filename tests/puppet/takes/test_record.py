@@ -213,6 +213,7 @@ def test_a_replay_with_nan_and_inf_records_every_frame_and_exits_0(tmp_path, cap
     assert main(argv) == 0
     take, complete, _ = read_journal(out)
     assert complete and take.n_frames == 60 and np.isfinite(take.coeffs).all()
+    assert "non-finite values (NaN, inf) dropped: replay 37" in capsys.readouterr().out
     # the odd values are kept in the take's events, flagged, as they came
     values = [e.value for e in take.events if e.control == "fader1"]
     assert any(v != v for v in values) and float("inf") in values
