@@ -206,6 +206,22 @@ def open_device(
     return HidDevice(spec, events, clock, transport=transport)
 
 
+def availability_notes(dev_dir: str = "/dev") -> list[str]:
+    """Why HID devices may be missing from the list: on Linux, hidraw nodes this user may not read (hidapi
+    skips them or cannot open them)."""
+    import os
+    from pathlib import Path
+
+    nodes = sorted(Path(dev_dir).glob("hidraw*"))
+    denied = [n.name for n in nodes if not os.access(n, os.R_OK | os.W_OK)]
+    if not denied:
+        return []
+    return [
+        f"no permission to read {len(denied)} of {len(nodes)} hidraw node(s) ({', '.join(denied[:4])}"
+        f"{', ...' if len(denied) > 4 else ''}): add a udev rule for the device, or join its group"
+    ]
+
+
 def enumerate_devices(lister: Callable[[], list[dict]] | None = None) -> list[DeviceInfo]:
     """Every HID device hidapi sees (or ``lister`` returns, in ``hid.enumerate()``'s form), with a spec that
     opens it and the profile it would use (``.profile``)."""

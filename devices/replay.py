@@ -28,8 +28,9 @@ def read_log(path: str | Path) -> list[ControlEvent]:
             continue
         try:
             events.append(ControlEvent.from_json(json.loads(line)))
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-            raise DeviceError(f"{path}:{n}: not an event record ({exc}); each line is one JSON event") from None
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError, RecursionError) as exc:
+            why = " ".join(str(exc).split())[:80] or type(exc).__name__
+            raise DeviceError(f"{path}:{n}: not an event record ({why}); each line is one JSON event") from None
     return events
 
 

@@ -111,6 +111,10 @@ def _noise_table(seed: int, cutoff: float) -> np.ndarray:
     return out / max(np.abs(out).max(), 1e-12)
 
 
+def _finite(v: object) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def load_script(path: str | Path) -> Script:
     """Read and validate a simulation script; errors name the file, the key and a fix."""
     path = Path(path)
@@ -119,8 +123,9 @@ def load_script(path: str | Path) -> Script:
     text = read_user_text(path, "simulation script", missing=missing, kind=DeviceError)
     try:
         doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise DeviceError(f"{path}: not valid TOML: {exc}") from None
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:
+        why = " ".join(str(exc).split()) or "nested too deeply"
+        raise DeviceError(f"{path}: not valid TOML: {why}") from None
 
     def bad(key: str, msg: str, fix: str) -> DeviceError:
         return DeviceError(f"{path}: {key}: {msg}; {fix}")
@@ -137,6 +142,8 @@ def load_script(path: str | Path) -> Script:
     waves = []
     numbers = ("freq", "amplitude", "offset", "phase", "start", "end", "begin", "finish", "lo", "hi")
     for i, c in enumerate(raw):
+        if not isinstance(c, dict):
+            raise bad(f"control[{i}]", f"must be a table, got {c!r:.40}", "write [[control]] tables")
         if not isinstance(c.get("name"), str) or not c["name"]:
             raise bad(f"control[{i}].name", "missing", 'name the control, e.g. name = "fader1"')
         wave = c.get("wave", "sine")
@@ -145,7 +152,7 @@ def load_script(path: str | Path) -> Script:
         kw = {"name": c["name"], "wave": wave}
         for key in numbers:
             if key in c:
-                if not isinstance(c[key], int | float) or isinstance(c[key], bool):
+                if not _finite(c[key]):
                     raise bad(
                         f"control[{i}].{key}", f"must be a number, got {c[key]!r}", f"write e.g. {key} = 0.5"
                     )
@@ -156,7 +163,13 @@ def load_script(path: str | Path) -> Script:
         kw["kind"] = kind
         if wave == "steps":
             times, values = c.get("times"), c.get("values")
-            if not (isinstance(times, list) and isinstance(values, list) and len(times) == len(values) and times):
+            if not (
+                isinstance(times, list)
+                and isinstance(values, list)
+                and len(times) == len(values)
+                and times
+                and all(_finite(x) for x in times + values)
+            ):
                 raise bad(
                     f"control[{i}].times",
                     "steps need times and values of the same length",
@@ -167,13 +180,23 @@ def load_script(path: str | Path) -> Script:
         if extra:
             raise bad(f"control[{i}].{sorted(extra)[0]}", "unknown key", "see mappings/sim_demo.toml for the keys")
         if wave == "noise":
-            kw["seed"] = int(c.get("seed", i))
+            seed = c.get("seed", i)
+            if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**63:
+                raise bad(
+                    f"control[{i}].seed", f"must be a whole number >= 0, got {seed!r}", "write e.g. seed = 1"
+                )
+            kw["seed"] = seed
             kw["_noise"] = _noise_table(kw["seed"], kw.get("freq", 0.5))
         waves.append(Wave(**kw))
     rate = doc.get("rate", 60.0)
-    if not isinstance(rate, int | float) or not 1 <= rate <= 1000:
+    if not _finite(rate) or not 1 <= rate <= 1000:
         raise bad("rate", f"must be 1..1000 samples a second, got {rate!r}", "write rate = 60")
     duration = doc.get("duration")
+    if duration is not None and not (_finite(duration) and duration >= 0):
+        raise bad("duration", f"must be seconds >= 0, got {duration!r}", "write e.g. duration = 10")
+    name = doc.get("name", path.stem)
+    if not isinstance(name, str):
+        raise bad("name", f"must be a text, got {name!r:.40}", 'write e.g. name = "my faders"')
     return Script(
         str(doc.get("name", path.stem)),
         tuple(waves),

@@ -90,6 +90,29 @@ def read_user_bytes(
             return error(message, line)
         return (kind or FacepuppetError)(message, file=p, line=line)
 
+    check_user_file(p, what, error=error, missing=missing, kind=kind)
+    try:
+        return p.read_bytes()
+    except OSError as exc:
+        raise fail(f"cannot read: {exc.strerror or exc}") from None
+
+
+def check_user_file(
+    path: str | Path,
+    what: str,
+    error: Callable[[str, int | None], Exception] | None = None,
+    missing: str | None = None,
+    kind: type[FacepuppetError] | None = None,
+) -> Path:
+    """``path`` when it names a regular file that exists, or the one-line error of :func:`read_user_text`
+    (missing, a directory, not a regular file, unreadable); for readers that open the file themselves."""
+    p = Path(path)
+
+    def fail(message: str, line: int | None = None) -> Exception:
+        if error is not None:
+            return error(message, line)
+        return (kind or FacepuppetError)(message, file=p, line=line)
+
     try:
         mode = p.stat().st_mode
     except FileNotFoundError:
@@ -100,7 +123,25 @@ def read_user_bytes(
         raise fail(f"is a directory, not a {what} file")
     if not stat.S_ISREG(mode):
         raise fail("is not a regular file (a pipe or a device?)")
-    try:
-        return p.read_bytes()
-    except OSError as exc:
-        raise fail(f"cannot read: {exc.strerror or exc}") from None
+    return p
+
+
+def check_output_path(path: str | Path, what: str = "output", kind: type[FacepuppetError] | None = None) -> Path:
+    """``path`` when a file can be written there, or the one-line error that says why not: it is a directory
+    (or ends in a slash), is not a regular file, its folder does not exist or cannot be written."""
+    import os
+
+    text = str(path)
+    p = Path(path)
+    cls = kind or UsageError
+    if text.endswith(("/", os.sep)) or p.is_dir():
+        raise cls(f"is a directory, not a {what} file", file=p, fix="give a file name in it")
+    if p.exists() and not p.is_file():
+        raise cls("is not a regular file (a pipe or a device?)", file=p, fix=f"give a {what} file name")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        what_is = "is not a folder" if parent.exists() else "no such folder"
+        raise cls(f"{what_is}: {parent}", file=p, fix="create the folder first, or write elsewhere")
+    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise cls("cannot write here (permission denied)", file=p, fix="write to a folder you own")
+    return p

@@ -71,11 +71,23 @@ def test_the_message_carries_file_line_and_fix():
         (["render", "-o", "{tmp}/x.gif"], "render cannot write a .gif file; write .png or .jpg"),
         (["analyze", "{tmp}/still.trc"], "nothing moves"),
         (["analyze", "{tmp}/unseen.trc", "--keep-unseen"], "markers never seen in the capture: VIRT1"),
-        (["analyze", "{tmp}/unseen.trc", "--rigid", "NOPE"], "--rigid names markers the capture does not have: NOPE"),
+        (
+            ["analyze", "{tmp}/unseen.trc", "--rigid", "NOPE"],
+            "--rigid names markers the capture does not have: NOPE",
+        ),
         (["anlyze"], "unknown command 'anlyze'; did you mean 'analyze'?"),
         (["preform", "--headless"], "did you mean 'perform'?"),
         (["xyzzy"], "the commands are analyze, analyse, convert"),
         (["analyse", "{tmp}/nosuch.trc"], "no such file"),  # the British spelling is the same command
+        # the device is blamed, not its mapping (here MIDI may not work at all: either way the device is named)
+        (["record", "--device", "midi://nosuchdevice", "--seconds", "1"], "error: midi://nosuchdevice"),
+        (
+            ["record", "--device", "serial:///nosuch/tty", "--seconds", "1"],
+            "serial:///nosuch/tty is not connected",
+        ),
+        (["record", "--device", "gamepad://7", "--seconds", "1"], "gamepad://7: no gamepad"),
+        (["perform", "--headless", "-o", "{tmp}/x.mp4", "--face", "nosuch.npz"], "no such face file"),
+        (["analyze", "{tmp}/gaps.trc", "--no-fill"], "markers with gaps left unfilled (--no-fill): TEMPLE_L"),
     ],
 )
 def test_the_cli_turns_every_error_into_one_line_and_exit_2(argv, says, tmp_path, capsys):
@@ -90,7 +102,8 @@ def test_the_cli_turns_every_error_into_one_line_and_exit_2(argv, says, tmp_path
 
 
 def _capture_files(tmp_path) -> None:
-    """still.trc (nothing moves) and unseen.trc (two markers never seen), from the synthetic capture."""
+    """still.trc (nothing moves), unseen.trc (a marker never seen) and gaps.trc (TEMPLE_L missing for ten frames),
+    from the synthetic capture."""
     import numpy as np
 
     from puppet.capture.formats import read_capture, write_capture
@@ -100,6 +113,9 @@ def _capture_files(tmp_path) -> None:
     write_capture(cap.copy(frames=np.repeat(cap.frames[:1], 30, axis=0)), tmp_path / "still.trc")
     frames = np.concatenate([cap.frames[:200], np.full((200, 1, 3), np.nan)], axis=1)
     write_capture(cap.copy(frames=frames, names=[*cap.names, "VIRT1"]), tmp_path / "unseen.trc")
+    gaps = cap.frames[~cap.missing.any(axis=1)].copy()  # the frames where every marker is seen
+    gaps[100:110, cap.names.index("TEMPLE_L")] = np.nan
+    write_capture(cap.copy(frames=gaps), tmp_path / "gaps.trc")
 
 
 def test_a_marker_never_seen_is_dropped_with_one_line(tmp_path, capsys):

@@ -32,3 +32,32 @@ def test_every_package_has_a_row_in_the_layout_table():
     packages -= {"puppet/shipped"}
     rows = set(re.findall(r"^\| `(puppet/\w+)/`", README, flags=re.M))
     assert packages <= rows, f"README's layout table lacks: {', '.join(sorted(packages - rows))}"
+
+
+def _keys_table() -> list[str]:
+    """The key column of the README's keys table (``| key | does |``)."""
+    table = README.split("| key | does |\n|---|---|\n", 1)[1].split("\n\n", 1)[0]
+    return [row.split(" | ", 1)[0].removeprefix("| ") for row in table.splitlines()]
+
+
+# the README's word for each pygame key name the window handles (a letter is itself, upper case)
+PYGAME_WORDS = {
+    "ESCAPE": "Esc", "SPACE": "Space", "RIGHT": "Right", "LEFT": "Left", "HOME": "Home", "KP0": "0",
+    "BACKSPACE": "Backspace", "TAB": "Tab", "F1": "F1", "0": "0", "1": "1-8", "8": "1-8",
+}  # fmt: skip
+
+
+def test_every_key_the_window_handles_has_a_row_in_the_keys_table():
+    from puppet.studio.ui import KEYS
+
+    keys = _keys_table()
+    missing = [k for k, _ in KEYS if k not in keys]
+    assert not missing, f"README's keys table lacks the help overlay's keys: {', '.join(missing)}"
+    words = {w for k in keys for w in re.findall(r"[A-Za-z0-9]+(?:-[0-9]+)?", k)}
+    source = (ROOT / "puppet" / "studio" / "window.py").read_text(encoding="utf-8")
+    handled = set(re.findall(r"\bpg\.K_(\w+)", source))
+    assert {"r", "l", "i", "o", "p", "SPACE", "ESCAPE"} <= handled  # the scan sees the key handling
+    unnamed = sorted(h for h in handled if PYGAME_WORDS.get(h, h.upper() if len(h) == 1 else h) not in words)
+    assert not unnamed, f"README's keys table lacks keys the window handles: {', '.join(unnamed)}"
+    for mouse, word in (("MOUSEBUTTONDOWN", "click"), ("MOUSEWHEEL", "wheel"), ("MOUSEMOTION", "drag")):
+        assert mouse not in source or any(word in k for k in keys), f"README's keys table has no {word!r} row"

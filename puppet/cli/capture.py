@@ -26,6 +26,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     """Fit the PCA face of a capture and report what each component does."""
     from rich.table import Table
 
+    from puppet.errors import check_output_path
+
+    for option, what in (("output", "model"), ("plot", "picture"), ("scores", "scores")):
+        if getattr(args, option, None):
+            check_output_path(getattr(args, option), what)  # said before the fit, not after it
+
     from puppet.capture.formats import read_capture
     from puppet.face.fit import build_model, describe, scores
     from puppet.resources import default_capture_path, resolve
@@ -182,7 +188,9 @@ def _analyze_rig(args: argparse.Namespace, cap: WeightCapture, path: Path, con) 
 def cmd_convert(args: argparse.Namespace) -> int:
     """Convert a capture between formats."""
     from puppet.capture.formats import read_capture, write_capture
+    from puppet.errors import check_output_path
 
+    check_output_path(args.output, "capture")
     cap = read_capture(args.input, args.from_format)
     warn_capture(cap)
     write_capture(cap, args.output, args.to_format)
@@ -194,7 +202,9 @@ def cmd_synth(args: argparse.Namespace) -> int:
     """Write a synthetic capture from the articulated face rig (the embedded default comes from here)."""
     from puppet.capture.formats import write_capture
     from puppet.capture.synth import synthesize
+    from puppet.errors import check_output_path
 
+    check_output_path(args.output, "capture")
     cap, _ = synthesize(n_frames=args.frames, rate=args.rate, seed=args.seed)
     write_capture(cap, args.output, args.format)
     console().print(f"{args.output}: {cap.n_frames} synthetic frames at {cap.rate:g} fps (seed {args.seed})")

@@ -96,8 +96,12 @@ def stage_from(args: argparse.Namespace):
     return ses
 
 
-def rig_from(args: argparse.Namespace, model):
-    """The devices and mapping of a live command: --device/--mapping, else what is connected, else the keyboard."""
+def rig_from(args: argparse.Namespace, model, say: bool = False):
+    """The devices and mapping of a live command: --device/--mapping, else what is connected, else the keyboard.
+
+    A device that is not connected is said before its mapping is asked for (with what is connected); with
+    ``say``, one line per device says which mapping drives it."""
+    import devices
     from puppet.live.rig import LiveRig, default_devices, shipped_mapping
 
     specs = list(args.device or [])
@@ -105,9 +109,68 @@ def rig_from(args: argparse.Namespace, model):
     if not specs:
         specs, found, said = default_devices()
         mapping = mapping or found
-        console().print(said)
+        console().print(said, markup=False)
     if mapping is None:
         mapping = shipped_mapping(specs[0])
         if mapping is None:
+            for spec in specs:
+                check_connected(spec)
             raise UsageError(f"no mapping for {specs[0]}: give --mapping FILE (facepuppet learn writes one)")
-    return LiveRig(model, specs, mapping, rate=args.rate, wait=True)
+    try:
+        rig = LiveRig(model, specs, mapping, rate=args.rate, wait=True)
+    except devices.DeviceError as exc:
+        spec = next((s for s in specs if str(exc).startswith(s)), None)
+        raise UsageError(not_connected(spec, exc) if spec else str(exc)) from None
+    if say:
+        shown = _mapping_name(mapping)
+        for spec in specs:
+            console().print(f"{spec} -> {shown}", markup=False)
+    return rig
+
+
+CONNECTABLE = ("midi", "gamepad", "hid", "serial")
+"""The kinds of device that are plugged in (and so can be missing); the others are files or listeners."""
+
+
+def check_connected(spec: str) -> None:
+    """Open and close the device ``spec`` names; a UsageError saying it is not connected (and what is) if not."""
+    import devices
+
+    try:
+        devices.open_device(spec, devices.EventQueue(), wait=True).close()
+    except devices.DeviceError as exc:
+        raise UsageError(not_connected(spec, exc)) from None
+
+
+def not_connected(spec: str, exc: Exception) -> str:
+    """A device's open error as "SPEC is not connected: why", with the devices of its kind that are connected
+    (unless the error lists them, or says the kind cannot work here)."""
+    import devices
+
+    text = str(exc)
+    try:
+        scheme = devices.parse_spec(spec).scheme
+    except devices.DeviceError:
+        return text
+    if scheme not in CONNECTABLE:
+        return text
+    body = text.removeprefix(f"{spec}: ")
+    if any(w in body for w in ("unavailable", "ermission", "connected")):
+        return f"{spec}: {body}"
+    text = f"{spec} is not connected: {body}"
+    if "available:" in body:
+        return text
+    found, _ = devices.list_devices([scheme])
+    there = [d.spec for d in found if d.scheme == scheme and "virtual:" not in d.spec]
+    return f"{text}; connected: {', '.join(there) or 'none'}"
+
+
+def _mapping_name(mapping) -> str:
+    """How a mapping is named to the user: a shipped one by its name, a file as given."""
+    from pathlib import Path
+
+    from puppet.resources import mappings_dir
+
+    if isinstance(mapping, Path) and mapping.parent == mappings_dir():
+        return f"{mapping.name} (shipped)"
+    return str(mapping)

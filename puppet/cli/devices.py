@@ -9,21 +9,34 @@ from puppet.errors import UsageError
 
 
 def cmd_devices(args: argparse.Namespace) -> int:
-    """List the controllers this machine can see, by kind, with the spec that opens each."""
+    """List every kind of controller looked for, each with the devices found (and the spec that opens each), or
+    "none found", and why a kind cannot work here."""
     from rich.table import Table
+    from rich.text import Text
 
-    from devices import list_devices
+    from devices import BACKENDS, KIND_LABELS, survey_devices
 
-    found, notes = list_devices(args.kind)
+    unknown = [k for k in args.kind or [] if k not in BACKENDS]
+    if unknown:
+        raise UsageError(f"unknown device kind {unknown[0]!r}; known: {', '.join(BACKENDS)}")
     table = Table(title="devices")
     for col in ("kind", "spec", "description"):
         table.add_column(col)
-    for d in found:
-        table.add_row(d.scheme, d.spec, d.description)
+    notes = []
+    for r in survey_devices(args.kind):
+        label = KIND_LABELS.get(r.kind, r.kind)
+        if not r.found:
+            said = "none found" if r.available else "unavailable here"
+            table.add_row(Text(label), Text("-"), Text(said), end_section=True)
+        for i, d in enumerate(r.found):
+            table.add_row(Text(label if i == 0 else ""), Text(d.spec), Text(d.description),
+                          end_section=i == len(r.found) - 1)  # fmt: skip
+        if r.note:
+            notes.append(f"{label}: {r.note}")
     con = console()
     con.print(table)
     for n in notes:
-        con.print(f"[dim]{n}[/]")
+        con.print(n, markup=False, style="dim")
     return 0
 
 
@@ -83,7 +96,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
     except devices.DeviceError as exc:
         raise UsageError(str(exc)) from None
     con = console()
-    con.print(f"move the control for {args.target} on {args.device} (waiting {args.seconds:g} s)")
+    con.print(f"move the control for {args.target} on {args.device} (waiting {args.seconds:g} s)", markup=False)
     try:
         found = detect_control(q, time.monotonic() + args.seconds)
     finally:
@@ -91,7 +104,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
     if found is None:
         raise UsageError(f"no control moved on {args.device} within {args.seconds:g} s")
     entry = append_entry(args.mapping, found, args.target, device=args.device if args.filter else None)
-    con.print(f"{found.control} -> {args.target} written to {args.mapping}:\n{entry}")
+    con.print(f"{found.control} -> {args.target} written to {args.mapping}:\n{entry}", markup=False)
     return 0
 
 

@@ -52,6 +52,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FileNotFoundError as exc:
         print(f"facepuppet: error: {exc.filename}: no such file", file=sys.stderr)
         return 2
+    except OSError as exc:  # the last funnel: a full disk, a folder gone read-only while writing
+        where = f"{exc.filename}: " if exc.filename else ""
+        why = exc.strerror or " ".join(str(exc).split())
+        print(f"facepuppet: error: {where}{why}; free some space or write elsewhere", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 

@@ -228,7 +228,8 @@ def cmd_perform(args: argparse.Namespace) -> int:
 
     senders = open_senders(args.send or (), ses.model)  # a bad --send is said before the devices open
     try:
-        rig = rig_from(args, ses.model)  # the devices and mapping are checked before the display: both get said
+        # the devices and mapping are checked before the display: both get said, and which mapping drives each
+        rig = rig_from(args, ses.model, say=True)
     except BaseException:
         senders.close()
         raise

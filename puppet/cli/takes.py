@@ -14,7 +14,7 @@ def _record_model(args: argparse.Namespace):
     from puppet.face.model import FaceModel
 
     if args.model:
-        return FaceModel.load(args.model)
+        return FaceModel.load(args.model, orthonormal=True)
     args.face = None
     return stage_from(args).model
 
@@ -35,6 +35,10 @@ def cmd_record(args: argparse.Namespace) -> int:
         raise UsageError(f"--seconds must be positive, got {args.seconds:g}")
     for spec in args.send or ():
         parse_send_spec(spec)  # a mistyped --send is said before the model is fitted
+    from puppet.errors import check_output_path
+
+    if args.output:
+        check_output_path(args.output, "take")  # said before the model is fitted or a device opens
     library = TakeLibrary(args.library)
     model = _record_model(args)
     senders = open_senders(args.send or (), model)  # a bad --send is said before any device opens
@@ -187,9 +191,11 @@ def _blend_arg(text: str) -> tuple[str, float | None]:
 
 def cmd_edit(args: argparse.Namespace) -> int:
     """Apply one edit to a take (trim, retime, resample, smooth, blend) and write the result as a new take."""
+    from puppet.errors import check_output_path
     from puppet.takes import edits
     from puppet.takes.journal import load_take, write_take
 
+    check_output_path(args.output, "take")
     take = load_take(args.take)
     other = None
     if args.blend is not None:
@@ -231,13 +237,14 @@ def cmd_edit(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """``facepuppet export``: load the take and the model, check they belong together, write the file."""
+    from puppet.errors import check_output_path
     from puppet.export import EXPORT_FORMATS, dialect_of, export_take
     from puppet.export.sampling import check_model
     from puppet.face.model import FaceModel
     from puppet.live.stage import open_stage
     from puppet.takes.journal import load_take
 
-    out = Path(args.to)
+    out = check_output_path(args.to, "export")
     if out.suffix.lower() not in EXPORT_FORMATS:
         what = repr(out.suffix) if out.suffix else "(no extension)"
         raise UsageError(f"{out}: unknown export format {what}; known: {', '.join(EXPORT_FORMATS)}")
@@ -248,7 +255,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     if not Path(args.take).exists():
         raise UsageError(f"{args.take}: no such take")
     take = load_take(args.take)
-    model = FaceModel.load(args.model) if args.model else open_stage().model  # the model it was recorded with
+    # the model it was recorded with
+    model = FaceModel.load(args.model, orthonormal=True) if args.model else open_stage().model
     right = None
     if args.face:
         from puppet.resources import resolve

@@ -444,47 +444,154 @@ class FaceModel:
         )
 
     @classmethod
-    def load(cls, path: str | Path, what: str = "model") -> FaceModel:
-        """Read a model written by :meth:`save`; a newer format version or a missing array is a ModelError.
-        ``what`` names the file in messages (``"face"`` for a new face)."""
+    def load(cls, path: str | Path, what: str = "model", orthonormal: bool = False) -> FaceModel:
+        """Read a model written by :meth:`save`, checked completely before it is used: a regular file, a zip of
+        ``.npy`` members whose headers fit their sizes (checked before anything is allocated), every array present
+        with the right shape and dtype and finite, positive ``stddev``, ``limits`` and ``max_norm``, orthonormal
+        components (a model; a new face's are edited), a JSON object for metadata, consistent rig arrays. Any
+        failure is one ModelError naming the file and the array. ``what`` names the file (``"face"``);
+        ``orthonormal`` also checks the components (a user's ``--model``: a face from the editor is not)."""
+        import zipfile
+        import zlib
+
+        from puppet.errors import check_user_file
+
         path = Path(path)
-        try:
-            data = np.load(path, allow_pickle=False)
-        except FileNotFoundError:
+        shipped = ""
+        if what in ("face", "model"):
             from puppet.resources import shipped_names
 
-            shipped = ", ".join(shipped_names(what)) if what in ("face", "model") else ""
-            fix = f"; give a path, or a shipped {what}: {shipped}" if shipped else ""
-            raise ModelError(f"{path}: no such {what} file{fix}") from None
-        except (OSError, ValueError) as exc:
-            raise ModelError(f"{path}: not a facepuppet model (.npz): {exc}") from None
-        with data:
-            version = int(data["format_version"]) if "format_version" in data else 1
-            if version > FORMAT_VERSION:
-                raise ModelError(
-                    f"{path}: written by model format version {version}, but this facepuppet reads up to "
-                    f"version {FORMAT_VERSION}; upgrade facepuppet to open it"
-                )
-            need = ["mean", "components", "stddev", "explained_variance_ratio"]
-            missing = [key for key in need if key not in data]
-            if missing:
-                raise ModelError(f"{path}: not a facepuppet model: missing {', '.join(missing)}")
-            try:
-                meta = json.loads(str(data["metadata"])) if "metadata" in data else {}
-            except json.JSONDecodeError as exc:
-                raise ModelError(f"{path}: metadata is not valid JSON: {exc}") from None
-            return cls(
-                data["mean"],
-                data["components"],
-                data["stddev"],
-                data["explained_variance_ratio"],
-                meta,
-                data.get("limits"),
-                float(data["max_norm"]) if "max_norm" in data else None,
-                data.get("rig_mean"),
-                data.get("rig_components"),
-                data.get("albedo"),
+            shipped = ", ".join(shipped_names(what))
+        fix = f"give a path, or a shipped {what}: {shipped}" if shipped else None
+        check_user_file(path, what, kind=ModelError, missing=f"no such {what} file" + (f"; {fix}" if fix else ""))
+
+        def bad(message: str, key: str | None = None, fix: str | None = None) -> ModelError:
+            where = f"{key}: " if key else ""
+            fix = fix or f"save it again with facepuppet (analyze -o) or give another {what}"
+            return ModelError(f"{path}: {where}{message}; {fix}")
+
+        try:
+            with zipfile.ZipFile(path) as zf:
+                _check_npz_headers(zf, bad)
+        except ModelError:
+            raise
+        except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError, zlib.error) as exc:
+            raise bad(f"not a facepuppet {what} file (.npz): {_one_line(exc)}") from None
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {key: data[key] for key in data.files}
+        except ModelError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - whatever a damaged archive raises (zlib, EOF, CRC, bad header)
+            raise bad(f"not a facepuppet {what} file (.npz), or damaged: {_one_line(exc)}") from None
+        return cls._from_arrays(arrays, what, bad, orthonormal)
+
+    @classmethod
+    def _from_arrays(cls, a: dict[str, np.ndarray], what: str, bad, orthonormal: bool = False) -> FaceModel:
+        """The model held by a loaded ``.npz``'s arrays, each checked (see :meth:`load`)."""
+
+        def scalar(key: str, kinds: str) -> np.ndarray:
+            v = a[key]
+            if v.shape != () or v.dtype.kind not in kinds:
+                raise bad(f"must be a single {'integer' if kinds == 'iu' else 'number'}, got {_desc(v)}", key)
+            return v
+
+        version = int(scalar("format_version", "iu")) if "format_version" in a else 1
+        if version > FORMAT_VERSION:
+            raise bad(
+                f"written by model format version {version}, but this facepuppet reads up to version "
+                f"{FORMAT_VERSION}",
+                fix="upgrade facepuppet to open it",
             )
+        need = ["mean", "components", "stddev", "explained_variance_ratio"]
+        missing = [key for key in need if key not in a]
+        if missing:
+            raise bad(f"not a facepuppet {what}: missing {', '.join(missing)}")
+
+        def floats(key: str, shape: tuple, finite: bool = True) -> np.ndarray:
+            v = a[key]
+            if v.dtype.kind not in "fiu" or v.shape != shape:
+                want = "x".join(str(n) for n in shape) or "a single"
+                raise bad(f"must be {want} numbers, got {_desc(v)}", key)
+            v = v.astype(np.float64)
+            if finite and not np.isfinite(v).all():
+                raise bad("holds NaN or infinite values", key)
+            return v
+
+        comps = a["components"]
+        if comps.ndim != 2 or comps.shape[0] < 1 or comps.shape[1] < 3 or comps.shape[1] % 3:
+            raise bad(
+                f"must be (k, D) numbers with k >= 1 and D a multiple of 3, got {_desc(comps)}", "components"
+            )
+        k, d = comps.shape
+        comps = floats("components", (k, d))
+        mean = floats("mean", (d,))
+        stddev = floats("stddev", (k,))
+        if not (stddev > 0).all():
+            raise bad("must be positive (each component's standard deviation)", "stddev")
+        ratio = floats("explained_variance_ratio", (k,))
+        if not ((ratio >= 0) & (ratio <= 1 + 1e-6)).all():
+            raise bad("must be fractions in [0, 1]", "explained_variance_ratio")
+        if orthonormal:
+            err = float(np.abs(comps @ comps.T - np.eye(k)).max())
+            if err > 1e-3:
+                raise bad(f"the components are not orthonormal (off by {err:.3g})", "components")
+        limits = None
+        if "limits" in a:
+            limits = floats("limits", a["limits"].shape if a["limits"].shape in ((), (k,)) else (k,))
+            if not (limits > 0).all():
+                raise bad("must be positive (sigma)", "limits")
+        max_norm = None
+        if "max_norm" in a:
+            max_norm = float(floats("max_norm", ()))
+            if not max_norm > 0:
+                raise bad(f"must be positive (sigma), got {max_norm:g}", "max_norm")
+        meta: dict = {}
+        if "metadata" in a:
+            m = a["metadata"]
+            if m.shape != () or m.dtype.kind != "U":
+                raise bad(f"must be a JSON text, got {_desc(m)}", "metadata")
+            try:
+                meta = json.loads(str(m))
+            except (json.JSONDecodeError, RecursionError) as exc:
+                raise bad(f"not valid JSON: {_one_line(exc)}", "metadata") from None
+            if not isinstance(meta, dict):
+                raise bad(f"must be a JSON object, got {type(meta).__name__}", "metadata")
+        if ("rig_mean" in a) != ("rig_components" in a):
+            raise bad("a rig model needs both rig_mean and rig_components")
+        rig_mean = rig_comps = None
+        if "rig_mean" in a:
+            rm = a["rig_mean"]
+            if rm.ndim != 1 or rm.size < 1:
+                raise bad(f"must be R numbers, got {_desc(rm)}", "rig_mean")
+            rig_mean = floats("rig_mean", rm.shape)
+            rig_comps = floats("rig_components", (k, rm.size))
+            shapes = (meta.get("rig") or {}).get("shapes") if isinstance(meta.get("rig"), dict) else None
+            if shapes is not None and (
+                not isinstance(shapes, list)
+                or len(shapes) != rm.size
+                or not all(isinstance(x, str) for x in shapes)
+            ):
+                raise bad(f"rig.shapes must name the {rm.size} rig shapes", "metadata")
+        albedo = None
+        if "albedo" in a:
+            al = a["albedo"]
+            if (
+                al.shape != (d // 3, 3)
+                or al.dtype.kind not in "iu"
+                or (al.size and (al.min() < 0 or al.max() > 255))
+            ):
+                raise bad(f"must be ({d // 3}, 3) colours 0..255, got {_desc(al)}", "albedo")
+            albedo = al
+        names = meta.get("names")
+        if names is not None and (
+            not isinstance(names, list) or len(names) != d // 3 or not all(isinstance(x, str) for x in names)
+        ):
+            raise bad(f"names must be {d // 3} marker names", "metadata")
+        try:
+            return cls(mean, comps, stddev, ratio, meta, limits, max_norm, rig_mean, rig_comps, albedo)
+        except ModelError as exc:
+            raise bad(str(exc)) from None
 
     def _rig_arrays(self) -> dict[str, np.ndarray]:
         out = {} if self.albedo is None else {"albedo": self.albedo}
@@ -498,6 +605,53 @@ class FaceModel:
         for arr in (self.mean, self.components, self.stddev):
             h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
         return h.hexdigest()
+
+
+MAX_ARRAY_BYTES = 1 << 32
+"""The largest array a model file may hold (4 GiB): beyond it, a header is refused before anything is allocated."""
+
+
+def _desc(v: np.ndarray) -> str:
+    return f"shape {v.shape} of {v.dtype}"
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _check_npz_headers(zf, bad) -> None:
+    """Refuse an ``.npz`` whose members are not ``.npy`` arrays, hold objects (pickles), or whose headers claim
+    more bytes than the member holds (or than :data:`MAX_ARRAY_BYTES`): read from the headers alone."""
+    from numpy.lib import format as npformat
+
+    infos = zf.infolist()
+    if not infos:
+        raise bad("an empty archive, not a facepuppet model (.npz)")
+    for info in infos:
+        key = info.filename.removesuffix(".npy")
+        if not info.filename.endswith(".npy"):
+            raise bad(f"the archive holds {info.filename!r}, not an array (.npy)")
+        with zf.open(info) as fh:
+            version = npformat.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = npformat.read_array_header_1_0(fh, max_header_size=10_000)
+            elif version in ((2, 0), (3, 0)):
+                shape, fortran, dtype = npformat.read_array_header_2_0(fh, max_header_size=10_000)
+            else:
+                raise bad(f"unknown .npy version {version}", key)
+            header = fh.tell()
+        if dtype.hasobject:
+            raise bad("holds Python objects (a pickle), which facepuppet never loads", key)
+        count = 1
+        for n in shape:
+            count *= int(n)
+        nbytes = count * dtype.itemsize
+        if nbytes > MAX_ARRAY_BYTES or nbytes > info.file_size - header:
+            raise bad(
+                f"the header claims {shape} of {dtype} ({nbytes} bytes) but the file holds "
+                f"{max(info.file_size - header, 0)}: truncated or damaged",
+                key,
+            )
 
 
 def file_hash(path: str | Path) -> str:

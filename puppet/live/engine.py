@@ -34,6 +34,12 @@ LATENCY_FRAMES = 20_000
 """Latency figures cover the most recent frames only, so a long session's memory stays bounded."""
 
 
+_SLACK = 1e-12
+"""How far past a step's time an event still counts for that step; so a step runs only once the clock is past it
+by as much, when every event that can count for it has arrived (events are stamped no later than they arrive).
+Otherwise a display frame that falls right on a step's time would run it before an event stamped a hair later,
+and the take would depend on the display rate."""
+
 MAX_RATE = 240.0
 MAX_CATCH_UP = 0.25
 """Seconds the engine catches up at most after a stall; older steps are skipped and counted as late."""
@@ -307,7 +313,7 @@ class Engine:
             self._next_t += missed * self.period
         steps = []
         pending = self._pending
-        while self._next_t <= now + 1e-12:
+        while self._next_t + _SLACK <= now:
             t = self._next_t
             if pending and pending[-1].t > t + 1e-12:
                 due = [ev for ev in pending if ev.t <= t + 1e-12]
@@ -337,9 +343,10 @@ class Engine:
         end = None if seconds is None else start + seconds + 1e-9
         while end is None or self._next_t <= end:
             now = clock()
-            if now < self._next_t:
-                sleep(self._next_t - now)
-                now = max(clock(), self._next_t)
+            if now < self._next_t + _SLACK:
+                if now < self._next_t:
+                    sleep(self._next_t - now)
+                now = max(clock(), self._next_t + _SLACK)
             if end is not None:
                 now = min(now, end)
             for t, c, used in self.advance(drain(), now):

@@ -159,7 +159,7 @@ def parse_mapping(text: str, source: str | None = None, k: int | None = None) ->
     """Validate mapping TOML text into a :class:`Mapping` (see :func:`load_mapping`)."""
     try:
         doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:
         m = re.search(r"line (\d+)", str(exc))
         raise MappingError(
             source, "syntax", f"not valid TOML ({exc})", "fix the TOML syntax", int(m.group(1)) if m else None
@@ -223,6 +223,10 @@ def parse_mapping(text: str, source: str | None = None, k: int | None = None) ->
         raise fail("map", "no entries", "add at least one [[map]] table with a control and a target", None)
     entries = []
     for i, raw in enumerate(raw_entries):
+        if not isinstance(raw, dict):
+            raise fail(
+                f"map[{i}]", f"must be a table, got {raw!r:.40}", "write [[map]] tables with control and target"
+            )
         start = heads[i] if i < len(heads) else 0
         end = heads[i + 1] - 1 if i + 1 < len(heads) else len(lines)
         entries.append(_entry(raw, i, start, end, lines, poses, k, fail))

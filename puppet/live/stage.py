@@ -104,7 +104,7 @@ def open_stage(
     rate = 15.0
     head = None
     if model:
-        fm = FaceModel.load(model)
+        fm = FaceModel.load(model, orthonormal=True)
         rate = float(fm.metadata.get("rate") or rate)
         if cap_path is not None:
             cap = read_capture(cap_path, capture_format)

@@ -67,6 +67,25 @@ class Drag:
     mirror: bool = True
 
 
+def open_display(pygame, size, flags: int, vsync: bool) -> None:
+    """``pygame.display.set_mode`` with vsync when it can have it; pygame's warning that vsync is not available
+    (a Python warning, several lines once formatted) becomes one plain line on stderr."""
+    import sys
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            pygame.display.set_mode(size, flags, vsync=1 if vsync else 0)
+        except pygame.error:
+            pygame.display.set_mode(size, flags)
+    if any("vsync" in str(w.message).lower() for w in caught):
+        print("facepuppet: warning: no vsync for OpenGL here: frames are paced by the clock", file=sys.stderr)
+    for w in caught:
+        if "vsync" not in str(w.message).lower():
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+
+
 class StudioWindow:
     """The interactive studio. ``run()`` opens the loop; tests call ``frame(events, dt)`` themselves.
 
@@ -131,10 +150,7 @@ class StudioWindow:
             ):
                 pygame.display.gl_set_attribute(attr, value)
             flags = pygame.OPENGL | pygame.DOUBLEBUF | pygame.RESIZABLE
-            try:
-                pygame.display.set_mode(size, flags, vsync=1 if vsync else 0)
-            except pygame.error:
-                pygame.display.set_mode(size, flags)
+            open_display(pygame, size, flags, vsync)
             pygame.display.set_caption("facepuppet studio")
             self.ctx = moderngl.create_context(require=330)
             self.size = pygame.display.get_window_size()
@@ -323,13 +339,29 @@ class StudioWindow:
                 self.cameras[s].zoom(0.9 ** float(event.y))
 
     def _record_frame(self, dt: float) -> None:
+        """Record this frame: for a new take with live devices, every engine step that came due since the last
+        frame (its coefficients and the events it used), so that a take is the same at any display rate (several
+        steps in a slow frame, none in a fast one); otherwise the frame as shown."""
         rec = self.recorder
         if rec.state == "idle":
             return
         take_time = self.state.playback._t if rec.overdubbing else None
-        events = self.rig.last_events if self.rig is not None else None
-        now = self.rig.clock() if self.rig is not None else None
-        if rec.tick(dt, take_time, self.coefficients(), events, now=now) and rec.overdubbing:
+        if self.rig is not None and rec.state == "recording" and not rec.overdubbing:
+            # a fresh take from live devices is the engine's steps, whatever the display rate
+            latest = self.state.live
+            started = False
+            try:
+                for t, c, used in self.rig.last_steps:
+                    self.state.live = c
+                    started |= rec.tick(self.rig.engine.period, None, self.coefficients(), used, now=t)
+            finally:
+                self.state.live = latest
+        else:
+            # the count-in in display time; an overdub pass frame by frame, on the take playing underneath
+            events = self.rig.last_events if self.rig is not None else None
+            now = self.rig.clock() if self.rig is not None else None
+            started = rec.tick(dt, take_time, self.coefficients(), events, now=now)
+        if started and rec.overdubbing:
             self.state.playback.playing = True  # the take underneath plays while the pass records
             self.state.at_mean = False
 

@@ -189,7 +189,12 @@ class JournalWriter:
         head = MAGIC + _record(TAG_HEADER, _json_bytes(header))
         self._payload = 8 + 4 * self.k
         flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
-        self._fd: int | None = os.open(self.path, flags, 0o644)
+        try:
+            self._fd: int | None = os.open(self.path, flags, 0o644)
+        except OSError as exc:
+            if isinstance(exc, FileExistsError):
+                raise
+            raise JournalError(self.path, f"cannot create the take: {exc.strerror or exc}") from None
         try:
             if fcntl is not None:
                 fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -197,9 +202,13 @@ class JournalWriter:
             if fsync:
                 os.fsync(self._fd)
                 _sync_dir(self.path)
-        except BaseException:
+        except BaseException as exc:
             os.close(self._fd)
             self._fd = None
+            if isinstance(exc, OSError) and not isinstance(exc, BlockingIOError):
+                with contextlib.suppress(OSError):
+                    self.path.unlink()  # an empty take left on a full disk is only in the way
+                raise JournalError(self.path, f"cannot write the take: {exc.strerror or exc}") from None
             raise
         self._offset = len(head)
         self._buf = bytearray()

@@ -292,9 +292,9 @@ def test_device_filter():
 def test_no_text_of_a_mapping_reaches_the_code_it_compiles_to():
     # a mapping is data: its names go to lookups, never into the generated frame code (not even a comment)
     text = (
-        'version = 1\n[poses]\nevil = { pc1 = 1.0 }\n'
+        "version = 1\n[poses]\nevil = { pc1 = 1.0 }\n"
         '[[map]]\ncontrol = "a\\"); __import__(\'os\').system(\'echo PWNED\') #"\ntarget = "pc1"\n'
-        'smoothing = { min_cutoff = 1.0 }\n'
+        "smoothing = { min_cutoff = 1.0 }\n"
         '[[map]]\ncontrol = "PWNED2"\ndevice = "PWNED3"\ntarget = "pose:evil"\nbutton = "toggle"\n'
     )
     m = parse_mapping(text, "evil.toml", k=3)

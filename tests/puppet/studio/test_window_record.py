@@ -51,11 +51,15 @@ def test_record_a_take_then_overdub_and_undo(win):
     assert win.recorder.state == "countin" and win.recorder.beats_left() == 1
     frames(win, 2)
     assert win.recorder.state == "recording"
+    steps0 = win.rig.engine.stats.frames
     frames(win, 60)
     win.snapshot(key(win, pg.K_r))
+    steps = win.rig.engine.stats.frames - steps0
     take = win.recorder.take
     assert win.recorder.state == "idle" and take is not None
-    assert 59 <= take.n_frames <= 62
+    # the take is the engine's steps while it recorded (60 Hz on the real clock), not the window's frames
+    assert steps - 2 <= take.n_frames <= steps + 1 and take.n_frames > 10
+    assert np.all(np.diff(take.times) > 0)
     assert take.metadata["model_sha256"] == win.model.hash()
     assert take.metadata["mapping"]["path"].endswith("sim_default.toml")
     assert win.state.playback.n_frames == take.n_frames  # the window now plays the take

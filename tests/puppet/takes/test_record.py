@@ -206,7 +206,9 @@ def test_a_replay_with_nan_and_inf_records_every_frame_and_exits_0(tmp_path, cap
         value = [0.25, float("nan"), 0.75, float("inf"), float("-inf")][i % 5]
         ev = {"device": "replay", "control": "fader1", "value": value, "t": i / 60.0, "kind": "continuous"}
         lines.append(json.dumps(ev))  # NaN and Infinity literals, as Python's json writes them
-    lines.append(json.dumps({"device": "replay", "control": "fader2", "value": None, "nonfinite": "nan", "t": 0.5}))
+    lines.append(
+        json.dumps({"device": "replay", "control": "fader2", "value": None, "nonfinite": "nan", "t": 0.5})
+    )
     log.write_text("\n".join(lines) + "\n")
     out = tmp_path / "nan.take"
     argv = ["record", "--device", f"replay://{log}", "--mapping", "sim_default", "--seconds", "1", "-o", str(out)]
