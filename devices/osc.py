@@ -107,11 +107,15 @@ class OscStats:
     bad_packets: int = 0
     last_ignored: str | None = None
 
-    def summary(self) -> str:
+    def counts(self) -> str:
+        """What came in, the start of :meth:`summary` (a protocol over OSC counts its own units)."""
+        return f"{self.messages} messages, {self.events} events"
+
+    def summary(self, ignored: str = "arguments") -> str:
         """One line such as ``120 messages, 240 events, 1 argument ignored (last: /x 'hello')``."""
-        text = f"{self.messages} messages, {self.events} events"
+        text = self.counts()
         if self.ignored_args:
-            text += f", {self.ignored_args} arguments ignored (last: {self.last_ignored})"
+            text += f", {self.ignored_args} {ignored} ignored (last: {self.last_ignored})"
         if self.bad_packets:
             text += f", {self.bad_packets} datagrams not OSC"
         return text

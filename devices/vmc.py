@@ -120,14 +120,12 @@ class VmcStats(OscStats):
 
     frames: int = 0
 
-    def summary(self) -> str:
+    def counts(self) -> str:
+        return f"{self.messages} messages, {self.frames} frames, {self.events} events"
+
+    def summary(self, ignored: str = "messages") -> str:
         """One line such as ``5400 messages, 100 frames, 5300 events``."""
-        text = f"{self.messages} messages, {self.frames} frames, {self.events} events"
-        if self.ignored_args:
-            text += f", {self.ignored_args} messages ignored (last: {self.last_ignored})"
-        if self.bad_packets:
-            text += f", {self.bad_packets} datagrams not OSC"
-        return text
+        return super().summary(ignored)
 
 
 class VmcDevice(OscDevice):

@@ -10,6 +10,7 @@ be read is ignored (and fitted again); one that cannot be written is skipped: th
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 from collections.abc import Callable
@@ -50,8 +51,10 @@ def cache_dir() -> Path | None:
     return Path(base) / "facepuppet"
 
 
+@functools.lru_cache(maxsize=1)
 def _fingerprint() -> str:
-    """A digest of the code that fits a model and of the shipped rig it fits on: any change fits again."""
+    """A digest of the code that fits a model and of the shipped rig it fits on: any change fits again (worked
+    out once a process: the code does not change under a running program)."""
     root = Path(__file__).resolve().parents[2]
     h = hashlib.sha256(f"schema {SCHEMA}".encode())
     for rel in _FIT_CODE:

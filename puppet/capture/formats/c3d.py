@@ -6,6 +6,7 @@ captures enter the studio.
 
 from __future__ import annotations
 
+import io
 import warnings
 from pathlib import Path
 
@@ -156,8 +157,7 @@ def read(path: str | Path) -> Capture:
         frames, labels, rate, units, first = got
     else:
         try:
-            with open(path, "rb") as handle:
-                frames, labels, rate, units, first, warn = _read_c3d_package(handle)
+            frames, labels, rate, units, first, warn = _read_c3d_package(io.BytesIO(data))  # the bytes read once
             used = "c3d"
             if not _agrees(frames, raw):
                 raise ValueError("disagrees with the header")
