@@ -45,6 +45,16 @@ class UsageError(FacepuppetError, ValueError):
     """An option or a combination of options that cannot work (what was asked and what to ask instead)."""
 
 
+def name_list(names, limit: int = 8, what: str = "") -> str:
+    """``names`` joined for a one-line message, at most ``limit`` of them then "and N more" (a capture can have
+    thousands of markers; a message lists a few and counts the rest). ``what`` names them in the count."""
+    names = [str(n) for n in names]
+    if len(names) <= limit:
+        return ", ".join(names)
+    rest = len(names) - limit
+    return f"{', '.join(names[:limit])} and {rest:,} more{' ' + what if what else ''}"
+
+
 def read_user_text(
     path: str | Path,
     what: str,

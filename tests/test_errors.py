@@ -127,3 +127,22 @@ def test_a_marker_never_seen_is_dropped_with_one_line(tmp_path, capsys):
 
 def test_usage_errors_are_also_value_errors():
     assert issubclass(UsageError, ValueError) and issubclass(UsageError, FacepuppetError)
+
+
+def test_a_long_name_list_is_counted_not_listed():
+    from puppet.errors import name_list
+
+    assert name_list(["a", "b"]) == "a, b"
+    assert name_list([f"M{i}" for i in range(26719)], 3) == "M0, M1, M2 and 26,716 more"
+
+
+def test_retarget_onto_a_capture_of_another_layout_says_so_in_one_short_line(tmp_path, capsys):
+    # the session model is the head's (26,719 vertices): a 39-marker capture has none of them
+    assert main(["retarget", "--target", "synthetic_capture", "-o", str(tmp_path / "f.npz")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and len(err) < 400, err
+    assert "none of the model's 26,719 markers" in err and "--model" in err
+    assert main(["analyze", "synthetic_capture", "-o", str(tmp_path / "m.npz")]) == 0
+    args = ["retarget", "--model", str(tmp_path / "m.npz"), "--target", "synthetic_capture"]
+    assert main([*args, "-o", str(tmp_path / "f.npz")]) == 0
+    assert (tmp_path / "f.npz").is_file()

@@ -364,6 +364,8 @@ def _outputs(tmp: Path) -> list[tuple[list, str]]:
             ([*REC, "--device", "sim://sim_demo", "-o", t], name),
             (["edit", take, "--trim", "0:1", "-o", t], name),
             (["convert", "synthetic_capture", t], name),
+            (["retarget", "--target", "synthetic_capture", "-o", t], name),
+            (["calibrate", "serial://nosuchport", "--seconds", "0.1", "-o", t], name),
         ]
     return cases
 

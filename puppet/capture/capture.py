@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from puppet.errors import FacepuppetError
+from puppet.errors import FacepuppetError, name_list
 
 
 class CaptureError(FacepuppetError, ValueError):
@@ -49,7 +49,7 @@ class Capture:
             raise ValueError(f"{len(self.names)} names for {self.frames.shape[1]} markers")
         if len(set(self.names)) != len(self.names):
             dup = sorted({n for n in self.names if self.names.count(n) > 1})
-            raise ValueError(f"duplicate marker names: {', '.join(dup)}")
+            raise ValueError(f"duplicate marker names: {name_list(dup)}")
         self.rate = float(self.rate)
         if not np.isfinite(self.rate) or self.rate <= 0:
             raise ValueError(f"frame rate must be positive, got {self.rate}")
@@ -81,7 +81,7 @@ class Capture:
         try:
             return self.names.index(name)
         except ValueError:
-            raise KeyError(f"no marker {name!r}; markers are {', '.join(self.names)}") from None
+            raise KeyError(f"no marker {name!r}; markers are {name_list(self.names, 12)}") from None
 
     def copy(self, **changes) -> Capture:
         """A copy with its own frame array, optionally with fields replaced."""

@@ -115,7 +115,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     import devices
     from devices.serial_device import calibrate
     from devices.serial_parse import Calibrator
+    from puppet.errors import check_output_path
 
+    check_output_path(args.output, "calibration")  # said before the sensors are recorded, not after
     con = console()
     con.print(f"move every sensor on {args.spec} through its whole range ({args.seconds:g} s)")
     cal = Calibrator()

@@ -13,13 +13,19 @@ from puppet.errors import UsageError
 
 def cmd_retarget(args: argparse.Namespace) -> int:
     """Carry the model onto another face: a capture's neutral frame (same markers) or a mesh bound to them."""
+    from puppet.errors import check_output_path, check_user_file
     from puppet.face.meshbind import MESH_SUFFIXES, bind_mesh_file
     from puppet.face.retarget import capture_neutral, retarget
     from puppet.live.stage import open_stage
 
-    model = open_stage(None, args.model, None).model
+    out = check_output_path(args.output, "face")  # said before the model is fitted
     target = Path(args.target)
-    out = Path(args.output)
+    if target.suffix.lower() not in MESH_SUFFIXES:
+        from puppet.resources import resolve
+
+        target = Path(resolve("capture", args.target))  # a shipped capture by name, as analyze takes it
+    check_user_file(target, "target")
+    model = open_stage(None, args.model, None).model
     con = console()
     if target.suffix.lower() in MESH_SUFFIXES:
         face, binding, n_verts, n_tris = bind_mesh_file(model, target, args.correspondence, args.landmarks)

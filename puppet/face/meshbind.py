@@ -21,6 +21,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from puppet.capture.clean import umeyama
+from puppet.errors import name_list
 from puppet.face.model import FaceModel, ModelError
 
 RIGID_FROM = 20.0
@@ -96,7 +97,7 @@ def similarity_from_pairs(
     where = {n: i for i, n in enumerate(names)}
     unknown = [n for n in pairs if n not in where]
     if unknown:
-        raise KeyError(f"unknown landmark markers: {', '.join(unknown)}")
+        raise KeyError(f"unknown landmark markers: {name_list(unknown)}")
     src = np.array([np.asarray(p, dtype=np.float64) for p in pairs.values()])
     dst = np.asarray(markers_neutral, dtype=np.float64)[[where[n] for n in pairs]]
     try:
@@ -160,7 +161,7 @@ def bind_markers(
     if correspondence is not None:
         missing = [n for n in names if n not in correspondence]
         if missing:
-            raise ValueError(f"correspondence lacks markers: {', '.join(missing)}")
+            raise ValueError(f"correspondence lacks markers: {name_list(missing)}")
         bound = np.array([int(correspondence[n]) for n in names], dtype=np.int64)
         if bound.min() < 0 or bound.max() >= len(verts):
             raise ValueError("correspondence vertex index out of range")
@@ -181,7 +182,7 @@ def bind_markers(
         bound = candidates[nearest]
     if len(np.unique(bound)) != m:
         dup = [names[i] for i in range(m) if np.sum(bound == bound[i]) > 1]
-        raise ValueError(f"several markers bound to one vertex ({', '.join(dup)}): give a correspondence")
+        raise ValueError(f"several markers bound to one vertex ({name_list(dup)}): give a correspondence")
     centres = verts[bound]
     from scipy.interpolate import RBFInterpolator  # here: scipy.interpolate is slow to import
 

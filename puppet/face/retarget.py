@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout, layout_from_json
+from puppet.errors import name_list
 from puppet.face.model import FaceModel, ModelError
 
 REGULARISATION = 0.05
@@ -191,9 +192,15 @@ def capture_neutral(model: FaceModel, capture, frame: int = 0) -> np.ndarray:
         raise ModelError(f"--frame {frame} is outside {src} (0..{capture.n_frames - 1})")
     missing = [n for n in model.names if n not in where]
     if missing:
-        raise ModelError(f"{src}: lacks the model's markers {', '.join(missing)}")
+        if len(missing) == model.dim // 3:
+            raise ModelError(
+                f"{src} has none of the model's {model.dim // 3:,} markers ({name_list(model.names, 4)}); "
+                f"its own are {name_list(capture.names, 4)}: give --model a model fitted on this layout "
+                f"(facepuppet analyze {src} -o model.npz)"
+            )
+        raise ModelError(f"{src}: lacks {len(missing):,} of the model's markers: {name_list(missing)}")
     neutral = capture.frames[frame][[where[n] for n in model.names]]
     gaps = [n for n, p in zip(model.names, neutral, strict=True) if not np.all(np.isfinite(p))]
     if gaps:
-        raise ModelError(f"{src}: frame {frame} lacks {', '.join(gaps)}; choose another --frame")
+        raise ModelError(f"{src}: frame {frame} lacks {name_list(gaps)}; choose another --frame")
     return neutral

@@ -15,6 +15,7 @@ import numpy as np
 
 from puppet.capture.capture import Capture, CaptureError
 from puppet.capture.formats.text import make_capture
+from puppet.errors import name_list
 
 # A point whose residual is negative is missing (NaN here). The writer stores float32 coordinates and marks NaN
 # points with residual -1; the start time maps to the first frame number, (first - 1) / rate.
@@ -106,7 +107,7 @@ def _named(labels: list[str], n_points: int, warn: list[str]) -> list[str]:
         seen.add(name)
         out.append(name)
     if renamed:
-        warn.append(f"{len(renamed)} duplicate point labels numbered ({', '.join(renamed)})")
+        warn.append(f"{len(renamed)} duplicate point labels numbered ({name_list(renamed)})")
     return out
 
 
