@@ -96,18 +96,37 @@ def stage_from(args: argparse.Namespace):
     return ses
 
 
-def rig_from(args: argparse.Namespace, model, say: bool = False):
+def refuse_keyboard(specs, command: str) -> None:
+    """The keyboard fader box reads its keys from the studio window: a command with no window that is given
+    it would record silence, so it is an error that says where the keyboard works."""
+    for spec in specs:
+        if str(spec).split(":", 1)[0].lower() == "keyboard":
+            raise UsageError(
+                f"{spec}: the keyboard fader box reads keys from the studio window, and {command} has none; "
+                "play it in `facepuppet perform` (R records a take), or give another --device (sim://sim_demo)"
+            )
+
+
+def rig_from(args: argparse.Namespace, model, say: bool = False, window: bool = True, command: str = ""):
     """The devices and mapping of a live command: --device/--mapping, else what is connected, else the keyboard.
 
     A device that is not connected is said before its mapping is asked for (with what is connected); with
-    ``say``, one line per device says which mapping drives it."""
+    ``say``, one line per device says which mapping drives it. Without a ``window`` the keyboard is refused
+    (it reads the window's keys), given or chosen by default."""
     import devices
     from puppet.live.rig import LiveRig, default_devices, shipped_mapping
 
     specs = list(args.device or [])
     mapping = args.mapping
+    if not window:
+        refuse_keyboard(specs, command or "this command")
     if not specs:
         specs, found, said = default_devices()
+        if not window and specs == ["keyboard://"]:
+            raise UsageError(
+                f"no controller is connected, and {command or 'this command'} has no window for the keyboard: "
+                "give --device SPEC (sim://sim_demo simulates one; facepuppet devices lists what is there)"
+            )
         mapping = mapping or found
         console().print(said, markup=False)
     if mapping is None:

@@ -46,8 +46,19 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     import time
 
     import devices
+    from puppet.cli.common import refuse_keyboard
 
-    specs = args.spec or ["keyboard://"]
+    refuse_keyboard(args.spec or (), "monitor")
+    specs = list(args.spec or ())
+    if not specs:
+        from puppet.live.rig import default_devices
+
+        specs = [s for s in default_devices()[0] if not s.startswith("keyboard")]
+        if not specs:
+            raise UsageError(
+                "no controller is connected to monitor: give a device spec (sim://sim_demo simulates one; "
+                "facepuppet devices lists what is there)"
+            )
     q = devices.EventQueue()
     opened = []
     con = console()
@@ -150,7 +161,7 @@ def add_commands(sub) -> None:
     d.set_defaults(func=cmd_devices)
 
     m = sub.add_parser("monitor", help="show live control events; --log writes them as JSON lines")
-    m.add_argument("spec", nargs="*", help="device specs (default: the keyboard)")
+    m.add_argument("spec", nargs="*", help="device specs (default: the connected controllers)")
     m.add_argument("--log", metavar="FILE.jsonl", help="append every event to this log (replay:// plays it)")
     m.add_argument("--seconds", type=float, help="stop after this long")
     m.set_defaults(func=cmd_monitor)

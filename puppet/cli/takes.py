@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from puppet.cli.common import console, rig_from, size_arg, stage_from
+from puppet.cli.common import console, refuse_keyboard, rig_from, size_arg, stage_from
 from puppet.errors import FacepuppetError, UsageError
 
 
@@ -31,6 +31,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
     if not args.device:
         raise UsageError("record needs --device SPEC (repeatable), e.g. --device sim://sim_demo")
+    refuse_keyboard(args.device, "record")  # said before the model is fitted
     if not args.seconds > 0:
         raise UsageError(f"--seconds must be positive, got {args.seconds:g}")
     for spec in args.send or ():
@@ -43,7 +44,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     model = _record_model(args)
     senders = open_senders(args.send or (), model)  # a bad --send is said before any device opens
     try:
-        rig = rig_from(args, model)
+        rig = rig_from(args, model, window=False, command="record")
     except BaseException:
         senders.close()
         raise

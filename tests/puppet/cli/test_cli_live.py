@@ -158,3 +158,14 @@ def test_calibrate_over_a_pty(tmp_path):
     lo, hi = cal.controls["thumb"].raw_min, cal.controls["thumb"].raw_max
     assert 190 < lo < 260 and 730 < hi < 800
     assert cal.controls["index"].raw_max < 720
+
+
+def test_the_keyboard_without_a_window_is_an_error_that_says_where_it_works(tmp_path):
+    # the keyboard fader box reads the studio window's keys: headless, it would record silence
+    for args in (["record", "--device", "keyboard://", "--seconds", "1", "-o", str(tmp_path / "k.take")],
+                 ["monitor", "keyboard://", "--seconds", "0.2"]):  # fmt: skip
+        proc = run(*args, check=False)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+        assert "keyboard" in proc.stderr and "window" in proc.stderr and "perform" in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "k.take").exists()
