@@ -23,6 +23,8 @@ KINDS: dict[str, tuple[str, tuple[str, ...]]] = {
     "face": ("data", (".npz",)),
     "model": ("data", (".npz",)),
     "capture": ("data", (".trc", ".c3d", ".csv", ".txt")),
+    "mesh": ("data", (".obj",)),
+    "landmarks": ("data", (".json",)),
 }
 """What each kind of shipped file is: its folder in :mod:`puppet.shipped` and the extensions it may leave out."""
 

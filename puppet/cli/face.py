@@ -19,12 +19,15 @@ def cmd_retarget(args: argparse.Namespace) -> int:
     from puppet.live.stage import open_stage
 
     out = check_output_path(args.output, "face")  # said before the model is fitted
-    target = Path(args.target)
-    if target.suffix.lower() not in MESH_SUFFIXES:
-        from puppet.resources import resolve
+    from puppet.resources import resolve, shipped
 
-        target = Path(resolve("capture", args.target))  # a shipped capture by name, as analyze takes it
+    target = Path(args.target)
+    if target.suffix.lower() not in MESH_SUFFIXES:  # a shipped mesh or capture by name, as analyze takes one
+        mesh = None if target.exists() else shipped("mesh", args.target)
+        target = mesh or Path(resolve("capture", args.target))
     check_user_file(target, "target")
+    if args.landmarks:
+        args.landmarks = resolve("landmarks", args.landmarks)
     model = open_stage(None, args.model, None).model
     con = console()
     if target.suffix.lower() in MESH_SUFFIXES:

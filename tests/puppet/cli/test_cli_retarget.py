@@ -89,3 +89,20 @@ def test_retarget_onto_a_capture_neutral(tmp_path, model_file):
     assert face.k == model.k and face.names == model.names
     proc = run("retarget", "--target", str(tmp_path / "big.trc"), "--frame", "9", "-o", str(out))
     assert proc.returncode == 2 and "--frame 9" in proc.stderr
+
+
+def test_the_readme_example_on_the_shipped_mesh_opens_its_mouth(model_file, tmp_path):
+    # the README's worked example: MediaPipe's canonical face ships with a landmarks file, both named without paths
+    out = tmp_path / "mp_face.npz"
+    proc = run("retarget", "--model", str(model_file), "--target", "mediapipe_face",
+               "--landmarks", "mediapipe_face_landmarks", "-o", str(out))  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "468 vertices" in proc.stdout and "39 bound markers" in proc.stdout
+    face = FaceModel.load(out)
+    # +PC1 opens the jaw on the marker face: on the mesh the lower lip (14) drops away from the upper (13)
+    v0 = face.reconstruct(np.zeros(face.k)).reshape(-1, 3)
+    c = np.zeros(face.k)
+    c[0] = 2.0
+    v1 = face.reconstruct(c).reshape(-1, 3)
+    gap0, gap1 = v0[13, 1] - v0[14, 1], v1[13, 1] - v1[14, 1]
+    assert gap1 - gap0 > 0.1, (gap0, gap1)  # mesh units (cm): over a millimetre at 2 sigma (1.7 measured)
