@@ -105,3 +105,14 @@ def xvfb():
         os.environ["DISPLAY"] = old
     proc.terminate()
     proc.wait(timeout=5)
+
+
+@pytest.fixture(scope="session")
+def egl():
+    """Skips a test where no OpenGL context can be made offscreen (EGL), with the renderer's reason."""
+    from puppet.render.offscreen import RenderError, create_context
+
+    try:
+        create_context().release()
+    except RenderError as exc:
+        pytest.skip(str(exc))

@@ -66,19 +66,34 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         step("describing")
         readings = describe(model, min(args.show, model.k))
         sc = scores(model, result.capture)
+    from puppet.capture.landmarks import LandmarkLayout
+    from puppet.face.fit import layout_for
+
+    layout = layout_for(model.names)
+    tracked = isinstance(layout, LandmarkLayout)
+    what = f"landmarks ({layout.title} layout)" if tracked else "markers"
     con.print(
-        f"[bold]{path.name}[/]: {cap.n_frames} frames, {cap.n_markers} markers, {cap.rate:g} fps, {cap.units}"
+        f"[bold]{path.name}[/]: {cap.n_frames} frames, {cap.n_markers} {what}, {cap.rate:g} fps, {cap.units}",
+        soft_wrap=True,
     )
     dropped = model.metadata.get("dropped") or []
     if dropped:
-        named = ", ".join(dropped[:12]) + (f" and {len(dropped) - 12} more" if len(dropped) > 12 else "")
-        con.print(f"dropped {len(dropped)} marker(s) never seen in the capture: {named} (--keep-unseen refuses)")
+        named = _name_list(dropped, cap.names, layout)
+        con.print(
+            f"dropped {len(dropped)} marker(s) never seen in the capture: {named} (--keep-unseen refuses)",
+            markup=False,
+        )
     con.print(f"filled: {result.fill.summary()}")
-    for name, (ngaps, nframes) in sorted(result.fill.by_marker().items()):
+    gaps = sorted(result.fill.by_marker().items(), key=lambda item: (-item[1][1], item[0]))
+    shown = sorted(gaps) if len(gaps) <= GAP_LINES else gaps[: GAP_LINES - 1]
+    for name, (ngaps, nframes) in shown:
         methods = sorted({g.method for g in result.fill.gaps if g.marker == name})
-        con.print(f"  {name}: {ngaps} gap(s), {nframes} frame(s), {'/'.join(methods)}")
+        con.print(f"  {name}: {ngaps} gap(s), {nframes} frame(s), {'/'.join(methods)}", markup=False)
+    if len(shown) < len(gaps):
+        rest = [name for name, _ in gaps[len(shown) :]]
+        con.print(f"  and {len(rest)} more markers with gaps: {_name_list(rest, cap.names, layout)}", markup=False)
     if result.stabilised_on:
-        con.print(f"head stabilised on: {', '.join(result.stabilised_on)}")
+        con.print(f"head stabilised on: {_name_list(result.stabilised_on, model.names, layout)}", markup=False)
     else:
         con.print("head not stabilised")
     table = Table(title=f"{model.k} components explain {model.explained_variance_ratio.sum() * 100:.2f}%")
@@ -94,13 +109,40 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         )
     con.print(table)
     for r in readings:
-        tops = ", ".join(f"{n} {d:.1f} {direction}" for n, d, direction in r.top_markers)
+        tops = ", ".join(
+            f"{layout.label(n)} ({n}) {d:.1f} {direction}" if tracked else f"{n} {d:.1f} {direction}"
+            for n, d, direction in r.top_markers
+        )
         con.print(f"[bold]PC{r.index}[/] ({r.variance_ratio * 100:.1f}%): {r.reading}")
         con.print(f"    moves most ({cap.units} per sigma): {tops}")
     from puppet.face.plot import plot_model
 
     _write_outputs(args, model, result.capture.times, sc, plot_model, con)
     return 0
+
+
+GAP_LINES = 8
+"""At most this many lines of markers with gaps in ``analyze``'s report (the worst first when there are more)."""
+
+NAMES_SHOWN = 12
+"""A list of marker names longer than this is summarised where ``analyze`` prints it."""
+
+
+def _name_list(names: list[str], every: list[str], layout=None) -> str:
+    """Marker names as ``analyze`` prints them, in a line: all of them when there are few, else "all 468
+    landmarks", "the 12 rigid ones of the MediaPipe layout", or the first few and "and N more"."""
+    from puppet.capture.landmarks import LandmarkLayout
+
+    tracked = isinstance(layout, LandmarkLayout)
+    noun = "landmarks" if tracked else "markers"
+    if tracked and layout.rigid and set(names) == {n for n in layout.rigid if n in set(every)}:
+        return f"the {len(names)} rigid ones of the {layout.title} layout"
+    if len(names) <= NAMES_SHOWN:
+        return ", ".join(names)
+    if set(names) == set(every):
+        return f"all {len(names)} {noun}"
+    head = NAMES_SHOWN - 4
+    return f"{', '.join(names[:head])} and {len(names) - head} more"
 
 
 def _write_outputs(args: argparse.Namespace, model, times: np.ndarray, sc: np.ndarray, plot, con) -> None:

@@ -1,4 +1,15 @@
-"""The studio and its pictures: perform (the window, or a video headless) and render."""
+"""The studio and its pictures: perform (the window, or a video headless) and render.
+
+``--frame`` and ``--coeffs`` mean one thing in every command that takes them (``render``, ``render --window``,
+``perform``), worked out once by :func:`pose_from`: ``--frame N`` is the capture frame (a picture shows it; a video
+and the window start there); ``--coeffs`` given with ``--frame`` overrides the listed components on top of that
+frame's coefficients (the others follow the capture), and ``--coeffs`` alone is the whole coefficient vector (the
+components it does not list are 0).
+
+A video render stopped by Ctrl+C (SIGINT) or SIGTERM finishes its MP4 (it plays, with the frames rendered so far),
+says ``interrupted: x.mp4 holds N frames (S s) of M`` and exits with 128 + the signal: 130 for Ctrl+C, 143 for
+SIGTERM (what a shell reports for a process the signal ended).
+"""
 
 from __future__ import annotations
 
@@ -6,77 +17,169 @@ import argparse
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from puppet.cli.common import add_stage_args, coeff_arg, console, render_error, rig_from, stage_from
 from puppet.errors import UsageError
 
+FRAME_HELP = "the capture frame: a picture shows it, a video and the window start there (default 0)"
+COEFFS_HELP = (
+    "coefficients in sigma, comma-separated (pc1,pc2,...): with --frame, they override the listed components on "
+    "top of that frame's coefficients (the others follow the capture); alone, the whole coefficient vector (the "
+    "components not listed are 0)"
+)
+INTERRUPT_HELP = (
+    "Ctrl+C or SIGTERM during a video stops it cleanly: the MP4 is finished and plays with the frames rendered "
+    "so far, one line says how many, and the exit status is 130 (Ctrl+C) or 143 (SIGTERM)."
+)
+
+
+@dataclass(frozen=True)
+class Pose:
+    """What ``--frame`` and ``--coeffs`` ask for: the capture frame to show (or start from), and the components
+    held at given values over the capture (``held`` True), as :func:`pose_from` works them out."""
+
+    frame: int
+    values: np.ndarray  # (k,) float32: the held value of each component where ``held``
+    held: np.ndarray  # (k,) bool
+
+    def coefficients(self, scores: np.ndarray) -> np.ndarray:
+        """The (k,) float32 coefficients of a still (before the valid-space clamp): the frame's, with the held
+        components replaced."""
+        return self.apply(np.asarray(scores, dtype=np.float32)[self.frame])
+
+    def apply(self, frames: np.ndarray) -> np.ndarray:
+        """``frames`` ((k,) or (N, k)) with the held components replaced, as a copy (float32)."""
+        out = np.array(frames, dtype=np.float32)
+        out[..., self.held] = self.values[self.held]
+        return out
+
+
+def pose_from(frame: int | None, coeffs: str | None, scores: np.ndarray, k: int) -> Pose:
+    """The :class:`Pose` of ``--frame`` (None: not given) and ``--coeffs`` (the comma-separated text, or None)
+    for a capture's ``scores`` (N, k): with ``frame``, the listed components override that frame's; ``coeffs``
+    alone holds every component (those not listed at 0); neither, frame 0 as captured. A frame outside the
+    capture, or coefficients that are not numbers, are a UsageError."""
+    n = len(scores)
+    if frame is not None and not 0 <= frame < n:
+        raise UsageError(f"--frame {frame} is outside the capture (0..{n - 1})")
+    values = np.zeros(k, dtype=np.float32)
+    held = np.zeros(k, dtype=bool)
+    if coeffs:
+        values = coeff_arg(coeffs, k)
+        listed = min(len(coeffs.split(",")), k)
+        held[: listed if frame is not None else k] = True
+    return Pose(0 if frame is None else int(frame), values, held)
+
+
+def hold_pose(state, pose: Pose) -> None:
+    """Put a :class:`~puppet.studio.state.StudioState` at ``pose``: playback at its frame, its held components
+    on the sliders (the window then shows :meth:`Pose.coefficients`, clamped)."""
+    state.playback.seek(pose.frame)
+    for i in np.flatnonzero(pose.held):
+        state.set_slider(int(i), float(pose.values[i]))
+
+
+def _playback(track: np.ndarray, rate: float, fps: float, seconds: float | None, start: int = 0) -> np.ndarray:
+    """What the window shows while playing ``track`` from frame ``start`` for ``seconds`` (default: the length
+    of the capture), frame by frame at ``fps`` (:func:`~puppet.live.playback.playback_frames` from a frame)."""
+    from puppet.live.playback import Playback, playback_frames
+
+    if not start:
+        return playback_frames(track, rate, fps, seconds)
+    total = seconds if seconds is not None else len(track) / rate
+    n = max(1, int(round(total * fps)))
+    pb = Playback(np.asarray(track, dtype=np.float32), rate, playing=True)
+    pb.seek(start)
+    out = np.empty((n, track.shape[1]), dtype=np.float32)
+    for i in range(n):
+        out[i] = pb.current()
+        pb.tick(1.0 / fps)
+    return out
+
 
 def cmd_render(args: argparse.Namespace) -> int:
-    """Render a PNG of one frame or coefficient vector, or an MP4 of the whole capture, with no window."""
-    from puppet.export.video import render_video
-    from puppet.live.playback import playback_frames
-    from puppet.render.offscreen import IMAGE_FORMATS, OffscreenStudio, RenderError
+    """Render a PNG of one frame or coefficient vector, or an MP4 of the capture, with no window. A video
+    stopped by Ctrl+C or SIGTERM is finished and said in one line; the exit status is 128 + the signal."""
+    from puppet.export.video import Interrupted
+    from puppet.render.offscreen import IMAGE_FORMATS
 
     out = Path(args.output)
     if out.suffix.lower() not in (".mp4", *IMAGE_FORMATS):
         what = f"a {out.suffix} file" if out.suffix else "a file with no extension"
         raise UsageError(f"{out}: render cannot write {what}; write .png or .jpg (one frame) or .mp4 (a video)")
+    if args.coeffs:
+        coeff_arg(args.coeffs, 1)  # a mistyped --coeffs is said before the model is fitted
+    if out.suffix.lower() == ".mp4" and not args.fps > 0:
+        raise UsageError(f"--fps must be positive, got {args.fps:g}")
     ses = stage_from(args)
-    if args.window:
-        return _render_window(args, ses, out)
-    if ses.character is not None:
-        return _render_character(args, ses, out)
+    pose = pose_from(args.frame, args.coeffs, ses.scores, ses.model.k)
+    try:
+        if args.window:
+            return _render_window(args, ses, out, pose)
+        if ses.character is not None:
+            return _render_character(args, ses, out, pose)
+        return _render_faces(args, ses, out, pose)
+    except Interrupted as exc:
+        console().print(exc.summary(), markup=False, soft_wrap=True)
+        return exc.status
+
+
+def _render_faces(args: argparse.Namespace, ses, out: Path, pose: Pose) -> int:
+    """A PNG or an MP4 of the captured face beside the new face (alone with ``--single``)."""
+    from puppet.export.video import render_video, video_plan
+    from puppet.render.offscreen import OffscreenStudio, RenderError
+
     model = ses.model
     right = None if args.single else ses.new_face
+    con = console()
     try:
         with OffscreenStudio(args.size, left=model, right=right, levels=args.levels) as studio:
             if out.suffix.lower() == ".mp4":
-                frames = playback_frames(ses.scores, ses.rate, args.fps, args.seconds)
-                frames = model.clamp(frames)
-                with _live_senders(args, ses, model) as send:
+                frames = _playback(ses.scores, ses.rate, args.fps, args.seconds, pose.frame)
+                frames = model.clamp(pose.apply(frames))
+                con.print(video_plan(out, len(frames), args.fps), markup=False, soft_wrap=True)
+                with _live_senders(args, ses, model, pose.frame) as send:
                     render_video(
                         studio, out, frames, fps=args.fps, mode=args.mode, markers=args.markers, on_frame=send
                     )
-                console().print(
-                    f"{out}: {len(frames)} frames at {args.fps:g} fps ({len(frames) / args.fps:.2f} s)"
+                con.print(
+                    f"{out}: {len(frames)} frames at {args.fps:g} fps ({len(frames) / args.fps:.2f} s)",
+                    markup=False,
+                    soft_wrap=True,
                 )
             else:
-                if args.coeffs:
-                    c = coeff_arg(args.coeffs, model.k)
-                else:
-                    if not 0 <= args.frame < len(ses.scores):
-                        raise UsageError(f"--frame {args.frame} is outside the capture (0..{len(ses.scores) - 1})")
-                    c = ses.scores[args.frame]
-                c = model.clamp(c)
+                c = model.clamp(pose.coefficients(ses.scores))
                 studio.save_png(out, c, mode=args.mode, markers=args.markers)
-                console().print(f"{out}: coefficients {', '.join(f'{v:+.2f}' for v in c)}")
+                con.print(f"{out}: coefficients {', '.join(f'{v:+.2f}' for v in c)}", markup=False, soft_wrap=True)
     except RenderError as exc:
         raise render_error(exc) from None
     return 0
 
 
 @contextmanager
-def _live_senders(args: argparse.Namespace, ses, model) -> Iterator:
+def _live_senders(args: argparse.Namespace, ses, model, start: int = 0) -> Iterator:
     """``perform --headless --send``: yields ``send(i, coefficients)`` for the rendered frames (None without
-    ``--send``), which sends frame i with the capture's head and paces the video to real time, so that the
-    receivers see the performance at its speed."""
+    ``--send``), which sends frame i with the capture's head (played from frame ``start``) and paces the video
+    to real time, so that the receivers see the performance at its speed."""
     import time
 
     from puppet.export.send import open_senders
-    from puppet.live.playback import playback_frames
 
     senders = open_senders(getattr(args, "send", None) or (), model)
     if not senders:
         yield None
         return
-    heads = None if ses.head is None else playback_frames(ses.head, ses.rate, args.fps, args.seconds)
+    heads = None if ses.head is None else _playback(ses.head, ses.rate, args.fps, args.seconds, start)
     con = console()
-    start = time.monotonic()
+    begin = time.monotonic()
 
     def send(i: int, c) -> None:
         t = i / args.fps
-        wait = start + t - time.monotonic()
+        wait = begin + t - time.monotonic()
         if wait > 0:
             time.sleep(wait)
         senders.send(t, c, None if heads is None else heads[min(i, len(heads) - 1)])
@@ -96,12 +199,9 @@ def _new_face(ses):
     return None if ses.character is not None else ses.new_face
 
 
-def _render_character(args: argparse.Namespace, ses, out: Path) -> int:
+def _render_character(args: argparse.Namespace, ses, out: Path, pose: Pose) -> int:
     """A PNG or an MP4 of the captured face beside the performer's character (``--character``; alone with
     ``--single``): each frame the character's targets take the rig weights and its head the capture's turn."""
-    import numpy as np
-
-    from puppet.live.playback import playback_frames
     from puppet.render.offscreen import OffscreenStudio, RenderError
 
     model, ch = ses.model, ses.character
@@ -109,53 +209,49 @@ def _render_character(args: argparse.Namespace, ses, out: Path) -> int:
     faces = {"left": ch.face} if single else {"left": model, "right": ch.face}
 
     def draw(studio, c, head) -> np.ndarray:
-        weights, pose = ch.weights(c), ch.head_pose(head)
+        weights, pose_ = ch.weights(c), ch.head_pose(head)
         if single:
-            return studio.render(weights, args.mode, args.markers, poses=[pose])
-        return studio.render(c, args.mode, args.markers, right_coeffs=weights, poses=[None, pose])
+            return studio.render(weights, args.mode, args.markers, poses=[pose_])
+        return studio.render(c, args.mode, args.markers, right_coeffs=weights, poses=[None, pose_])
 
+    con = console()
     try:
         with OffscreenStudio(args.size, levels=args.levels, separate_cameras=True, **faces) as studio:
             if out.suffix.lower() == ".mp4":
-                from puppet.export.video import VideoWriter
-                from puppet.progress import progress
+                from puppet.export.video import video_plan, write_video
 
-                frames = model.clamp(playback_frames(ses.scores, ses.rate, args.fps, args.seconds))
-                heads = None if ses.head is None else playback_frames(ses.head, ses.rate, args.fps, args.seconds)
-                with (
-                    _live_senders(args, ses, model) as send,
-                    VideoWriter(out, studio.size, args.fps) as writer,
-                    progress(len(frames), out.name, verb="rendering", unit="frames") as bar,
-                ):
-                    for i, c in enumerate(frames):
-                        writer.write(draw(studio, c, None if heads is None else heads[i]))
-                        if send is not None:
-                            send(i, c)
-                        bar.advance()
-                console().print(
+                frames = _playback(ses.scores, ses.rate, args.fps, args.seconds, pose.frame)
+                frames = model.clamp(pose.apply(frames))
+                heads = None
+                if ses.head is not None:
+                    heads = _playback(ses.head, ses.rate, args.fps, args.seconds, pose.frame)
+                con.print(video_plan(out, len(frames), args.fps), markup=False, soft_wrap=True)
+                with _live_senders(args, ses, model, pose.frame) as send:
+                    write_video(
+                        out, studio.size, args.fps, len(frames),
+                        lambda i: draw(studio, frames[i], None if heads is None else heads[i]),
+                        on_frame=None if send is None else (lambda i: send(i, frames[i])),
+                    )  # fmt: skip
+                con.print(
                     f"{out}: {len(frames)} frames at {args.fps:g} fps ({len(frames) / args.fps:.2f} s), "
-                    f"{Path(ch.source).name} playing {ch.k} ARKit shapes"
+                    f"{Path(ch.source).name} playing {ch.k} ARKit shapes",
+                    markup=False,
+                    soft_wrap=True,
                 )
             else:
                 from puppet.render.offscreen import save_image
 
-                if args.coeffs:
-                    c = coeff_arg(args.coeffs, model.k)
-                elif not 0 <= args.frame < len(ses.scores):
-                    raise UsageError(f"--frame {args.frame} is outside the capture (0..{len(ses.scores) - 1})")
-                else:
-                    c = ses.scores[args.frame]
-                c = model.clamp(c)
-                head = None if ses.head is None else ses.head[min(max(args.frame, 0), len(ses.head) - 1)]
+                c = model.clamp(pose.coefficients(ses.scores))
+                head = None if ses.head is None else ses.head[min(pose.frame, len(ses.head) - 1)]
                 save_image(out, draw(studio, c, head))
                 weights = ", ".join(f"{n} {w:.2f}" for n, w in zip(ch.targets, ch.weights(c), strict=True))
-                console().print(f"{out}: {Path(ch.source).name}: {weights}", soft_wrap=True)
+                con.print(f"{out}: {Path(ch.source).name}: {weights}", markup=False, soft_wrap=True)
     except RenderError as exc:
         raise render_error(exc) from None
     return 0
 
 
-def _render_window(args: argparse.Namespace, ses, out: Path) -> int:
+def _render_window(args: argparse.Namespace, ses, out: Path, pose: Pose) -> int:
     """The whole studio window (panel, both faces, status line) drawn offscreen to a PNG or an MP4."""
     from puppet.render.offscreen import RenderError, save_image
     from puppet.studio.window import StudioWindow
@@ -167,32 +263,30 @@ def _render_window(args: argparse.Namespace, ses, out: Path) -> int:
         )  # fmt: skip
     except RenderError as exc:
         raise render_error(exc) from None
+    con = console()
     try:
-        win.state.playback.seek(args.frame)
-        if args.coeffs:
-            for i, v in enumerate(coeff_arg(args.coeffs, ses.model.k)):
-                if v:
-                    win.state.set_slider(i, float(v))
+        hold_pose(win.state, pose)
         win.show_markers = args.markers
+        win.show_help = getattr(args, "help_overlay", False)
         if args.mode == "wire":
             win.draw_mode = 1
         if out.suffix.lower() == ".mp4":
-            from puppet.export.video import VideoWriter
-            from puppet.progress import progress
+            from puppet.export.video import video_plan, write_video
 
-            n = int(round((args.seconds or ses.scores.shape[0] / ses.rate) * args.fps))
+            n = max(1, int(round((args.seconds or ses.scores.shape[0] / ses.rate) * args.fps)))
             win.state.toggle_play()
-            with (
-                VideoWriter(out, win.size, args.fps) as writer,
-                progress(n, out.name, verb="rendering", unit="frames") as bar,
-            ):
-                for _ in range(n):
-                    writer.write(win.snapshot(dt=1.0 / args.fps))
-                    bar.advance()
-            console().print(f"{out}: the studio window, {n} frames at {args.fps:g} fps")
+            con.print(video_plan(out, n, args.fps), markup=False, soft_wrap=True)
+            write_video(out, win.size, args.fps, n, lambda _i: win.snapshot(dt=1.0 / args.fps))
+            con.print(
+                f"{out}: the studio window, {n} frames at {args.fps:g} fps ({n / args.fps:.2f} s)",
+                markup=False,
+                soft_wrap=True,
+            )
         else:
             save_image(out, win.snapshot())
-            console().print(f"{out}: the studio window at frame {win.state.playback.frame}")
+            con.print(
+                f"{out}: the studio window at frame {win.state.playback.frame}", markup=False, soft_wrap=True
+            )
     finally:
         win.close()
     return 0
@@ -209,8 +303,6 @@ def cmd_perform(args: argparse.Namespace) -> int:
             parse_send_spec(spec)  # said before the model is fitted
         args.single = False
         args.window = False
-        args.frame = 0
-        args.coeffs = None
         if args.seconds is None:
             args.seconds = 10.0
         return cmd_render(args)
@@ -223,7 +315,10 @@ def cmd_perform(args: argparse.Namespace) -> int:
         parse_send_spec(spec)  # a mistyped --send is said before the model is fitted
     what = args.capture or args.model or "the embedded performance on the realistic head"
     console().print(f"opening {what}: fitting the face model and building the faces ...", style="dim")
+    if args.coeffs:
+        coeff_arg(args.coeffs, 1)  # a mistyped --coeffs is said before the model is fitted
     ses = stage_from(args)
+    pose = pose_from(args.frame, args.coeffs, ses.scores, ses.model.k)
     _offer_recovery(args.library)
 
     senders = open_senders(args.send or (), ses.model)  # a bad --send is said before the devices open
@@ -252,6 +347,7 @@ def cmd_perform(args: argparse.Namespace) -> int:
         senders.close()
         raise UsageError(f"cannot open the studio window: {exc}") from None
     try:
+        hold_pose(win.state, pose)
         if not args.paused:
             win.state.toggle_play()
         win.run(seconds=args.seconds)
@@ -284,17 +380,24 @@ def _offer_recovery(library: str) -> None:
 
 def add_commands(sub) -> None:
     """Register this group's subcommands."""
-    r = sub.add_parser("render", help="render a PNG of one frame, or an MP4 of the capture, with no window")
+    r = sub.add_parser(
+        "render",
+        help="render a PNG of one frame, or an MP4 of the capture, with no window",
+        description="Render a PNG of one frame or coefficient vector, or an MP4 of the capture's playback, "
+        "offscreen. An MP4 says its length first (frames, fps, seconds) and shows a progress bar. "
+        + INTERRUPT_HELP,
+    )
     r.add_argument("-o", "--output", required=True, metavar="OUT.png|OUT.mp4")
     add_stage_args(r)
-    r.add_argument("--frame", type=int, default=0, help="capture frame for a PNG (default 0)")
-    r.add_argument("--coeffs", help="coefficients in sigma for a PNG, comma-separated (pc1,pc2,...)")
+    r.add_argument("--frame", type=int, metavar="N", help=FRAME_HELP)
+    r.add_argument("--coeffs", metavar="C1,C2,...", help=COEFFS_HELP)
     r.add_argument("--seconds", type=float, help="length of an MP4 (default: the whole capture)")
     r.add_argument("--fps", type=float, default=30.0, help="frame rate of an MP4 (default 30)")
     r.add_argument("--mode", choices=("surface", "wire"), default="surface")
     r.add_argument("--markers", action="store_true", help="overlay the markers and wireframe on the surface")
     r.add_argument("--single", action="store_true", help="only the captured face, not the new face beside it")
     r.add_argument("--window", action="store_true", help="the whole studio window: panel, both faces, status")
+    r.add_argument("--help-overlay", action="store_true", help="with --window, show the keys (the H overlay)")
     r.set_defaults(func=cmd_render)
 
     f = sub.add_parser("perform", help="the studio window: play the capture, vary the components, edit a face")
@@ -309,6 +412,8 @@ def add_commands(sub) -> None:
     f.add_argument("--mapping", metavar="FILE", help="the mapping file (default: the device's shipped mapping)")
     f.add_argument("--rate", type=float, default=60.0, help="frame rate of the control engine (default 60)")
     f.add_argument("--paused", action="store_true", help="start with the capture paused (Space plays)")
+    f.add_argument("--frame", type=int, metavar="N", help=FRAME_HELP)
+    f.add_argument("--coeffs", metavar="C1,C2,...", help=COEFFS_HELP)
     f.add_argument(
         "--send", action="append", metavar="SPEC",
         help="send each frame live (repeatable): vmc://HOST:PORT (VMC blendshapes and head, e.g. VSeeFace on "

@@ -237,10 +237,18 @@ def cmd_edit(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """``facepuppet export``: load the take and the model, check they belong together, write the file."""
+    """``facepuppet export``: load the take and the model, check they belong together, write the file.
+
+    A video says its length first (frames, fps, seconds) and reports the frames it rendered (at ``--fps``, not
+    the take's count). Ctrl+C or SIGTERM stops it cleanly: the MP4 plays with the frames so far, one line says
+    how many, and the exit status is 130 (SIGINT) or 143 (SIGTERM); another format stopped part way is removed
+    (it would be a torn file) and said the same way."""
+    from contextlib import nullcontext
+
     from puppet.errors import check_output_path
     from puppet.export import EXPORT_FORMATS, dialect_of, export_take
-    from puppet.export.sampling import check_model
+    from puppet.export.sampling import check_model, frames_at
+    from puppet.export.video import Interrupted, StopSignals, video_plan
     from puppet.face.model import FaceModel
     from puppet.live.stage import open_stage
     from puppet.takes.journal import load_take
@@ -253,6 +261,8 @@ def cmd_export(args: argparse.Namespace) -> int:
         dialect = dialect_of(out, args.dialect)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if args.fps is not None and not args.fps > 0:
+        raise UsageError(f"--fps must be positive, got {args.fps:g}")
     if not Path(args.take).exists():
         raise UsageError(f"{args.take}: no such take")
     take = load_take(args.take)
@@ -263,25 +273,52 @@ def cmd_export(args: argparse.Namespace) -> int:
         from puppet.resources import resolve
 
         right = FaceModel.load(resolve("face", args.face), what="face")
+    con = console()
+    video = out.suffix.lower() == ".mp4"
+    before = out.stat().st_mtime_ns if out.exists() else None
     try:
         check_model(take, model)
-        path = export_take(
-            take,
-            out,
-            model,
-            right=right,
-            fps=args.fps,
-            levels=args.levels,
-            single=args.single,
-            size=args.size,
-            dialect=dialect,
-        )
+        if video:
+            if take.n_frames == 0:
+                raise ValueError("the take has no frames")
+            _, coeffs, rate = frames_at(take, args.fps)
+            n = len(coeffs)
+            con.print(video_plan(out, n, rate), markup=False, soft_wrap=True)
+        # a video checks for Ctrl+C between its frames (write_video); the other formats stop where they are
+        with nullcontext() if video else StopSignals(immediate=True):
+            path = export_take(
+                take,
+                out,
+                model,
+                right=right,
+                fps=args.fps,
+                levels=args.levels,
+                single=args.single,
+                size=args.size,
+                dialect=dialect,
+            )
+    except Interrupted as exc:
+        if exc.path is None:  # not a video: what was written of the file is no use
+            torn = out.exists() and out.stat().st_mtime_ns != before
+            if torn:
+                out.unlink(missing_ok=True)
+            said = f"interrupted: {out} not written" + (" (the partial file was removed)" if torn else "")
+            con.print(said, markup=False, soft_wrap=True)
+        else:
+            con.print(exc.summary(), markup=False, soft_wrap=True)
+        return exc.status
     except FacepuppetError:
         raise
     except ValueError as exc:
         raise UsageError(f"{args.take}: {exc}") from None
-    console().print(
-        f"{path}: {take.n_frames} frames, {take.duration:.2f} s, {take.k} components ({take.slate or 'take'})",
+    if video:
+        what = f"{n} frames at {rate:g} fps, {n / rate:.2f} s"
+        if n != take.n_frames:
+            what += f" (the take's {take.n_frames} frames at {take.rate:g} Hz, sampled)"
+    else:
+        what = f"{take.n_frames} frames, {take.duration:.2f} s"
+    con.print(
+        f"{path}: {what}, {take.k} components ({take.slate or 'take'})",
         markup=False,
         soft_wrap=True,
     )

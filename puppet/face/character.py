@@ -35,7 +35,7 @@ from urllib.parse import unquote
 import numpy as np
 
 from puppet.capture.arkit import APPLE_NAMES, ARKIT_NAMES, arkit_from_rig, canonical, rig_targets
-from puppet.errors import FacepuppetError, name_list
+from puppet.errors import FacepuppetError
 from puppet.face.model import FaceModel
 
 __all__ = [
@@ -160,7 +160,7 @@ class Character:
             return ""
         return (
             f"{self.source}: no morph target for {len(self.missing)} of the {len(ARKIT_NAMES)} ARKit shapes "
-            f"(they stay still): {name_list(self.missing, 12)}"
+            f"(they stay still): {', '.join(self.missing)}"
         )
 
 

@@ -21,8 +21,15 @@ AXES = "xyz"
 
 
 def layout_for(names: list[str]) -> FaceLayout | None:
-    """The default layout when a capture's markers are exactly its markers (in any order), else None."""
-    return DEFAULT_LAYOUT if set(names) == set(DEFAULT_LAYOUT.names) else None
+    """The layout a capture's marker names follow (in any order), else None: the default layout when they are
+    exactly its markers, or a tracker's landmark layout (MediaPipe FaceMesh ``L0`` .. ``L467``, iBUG 68 as
+    ``OF0`` .. ``OF67`` or ``L0`` .. ``L67``; a few landmarks may be missing, see
+    :func:`puppet.capture.landmarks.landmark_layout_for`)."""
+    if set(names) == set(DEFAULT_LAYOUT.names):
+        return DEFAULT_LAYOUT
+    from puppet.capture.landmarks import landmark_layout_for
+
+    return landmark_layout_for(names)
 
 
 def links_by_name(layout: FaceLayout) -> list[tuple[str, str]]:
@@ -35,20 +42,38 @@ def orient_components(model: FaceModel, layout: FaceLayout | None) -> np.ndarray
 
     With a known layout, a component whose jaw motion is mostly vertical is signed so that +c opens the jaw
     (the jaw moves down, -y), mostly lateral so that +c moves it toward +x, mostly forward so that +c protrudes
-    (+z). Components that do not move the jaw keep the solver's deterministic sign.
+    (+z). Components that do not move the jaw keep the solver's deterministic sign, except on a landmark
+    layout, where one that parts the lips (the lower lip's mean against the upper's, vertically) is signed so
+    that +c opens the mouth. Directions are the layout's (y up, z forward): a landmark layout's capture (image
+    axes, y down) is turned into that frame first (:func:`~puppet.capture.landmarks.face_rotation`), and its
+    depth counts ``depth_weight`` (half) in choosing the jaw's axis.
     """
+    from puppet.capture.landmarks import LandmarkLayout, face_rotation, skull_relative
+
     signs = np.ones(model.k)
     if layout is None:
         return signs
     names = model.names
-    jaw = [names.index(n) for n in layout.regions.get("jaw", ()) if n in names]
+    where = {n: i for i, n in enumerate(names)}
+
+    def members(region: str) -> list[int]:
+        return [where[n] for n in layout.regions.get(region, ()) if n in where]
+
+    jaw = members("jaw")
     if not jaw:
         return signs
-    disp = model.components.reshape(model.k, -1, 3)
+    upper, lower = members("upper_lip"), members("lower_lip")
+    lips = isinstance(layout, LandmarkLayout) and bool(upper) and bool(lower)
+    rot = face_rotation(layout, names, model.mean)
+    depth = np.array([1.0, 1.0, float(getattr(layout, "depth_weight", 1.0))])  # a tracker's depth counts less
     for i in range(model.k):
-        d = disp[i, jaw].mean(axis=0)
-        mag = np.linalg.norm(disp[i], axis=1)
+        disp = skull_relative(layout, names, model.components[i].reshape(-1, 3) @ rot.T) * depth
+        d = disp[jaw].mean(axis=0)
+        mag = np.linalg.norm(disp, axis=1)
         if np.linalg.norm(d) < 0.25 * mag.max():
+            gap = disp[lower, 1].mean() - disp[upper, 1].mean() if lips else 0.0
+            if gap >= 0.25 * mag.max():  # the lower lip rises against the upper: +c should open
+                signs[i] = -1.0
             continue
         axis = int(np.argmax(np.abs(d)))
         want = -1.0 if axis == 1 else 1.0
@@ -98,8 +123,15 @@ def build_model(
         why = "gaps left unfilled (--no-fill)" if not do_clean else "gaps cleaning could not fill"
         raise ValueError(f"markers with {why}: {', '.join(bad)}")
     flat = cap.flat()
-    spread = float(np.nanmax(np.nanstd(flat, axis=0))) if len(flat) > 1 else 0.0
-    if not spread > 1e-9 * max(float(np.nanmax(np.abs(flat))), 1.0):
+    # every value is finite here; the spread summed block by block, with no frame-sized temporaries
+    spread = 0.0
+    if len(flat) > 1:
+        mu, sq = flat.mean(axis=0), np.zeros(flat.shape[1])
+        for s in range(0, len(flat), 8192):
+            d = flat[s : s + 8192] - mu
+            sq += np.einsum("ij,ij->j", d, d)
+        spread = float(np.sqrt(sq.max() / len(flat)))
+    if not spread > 1e-9 * max(float(flat.max()), -float(flat.min()), 1.0):
         raise ValueError(
             f"nothing moves: every marker holds still over the {cap.n_frames} frames; PCA needs motion"
         )
@@ -141,66 +173,110 @@ def _direction(v: np.ndarray) -> str:
 
 
 def _reading(names: list[str], disp: np.ndarray, layout: FaceLayout) -> str:
-    """A plain-words reading of one component's (M, 3) displacement per +1 sigma, from the layout's regions."""
+    """A plain-words reading of one component's (M, 3) displacement per +1 sigma, from the layout's regions.
+
+    ``disp`` is in the layout's frame (y up, z forward; :func:`describe` turns a landmark capture into it). A
+    region reads when it carries enough of the motion's energy: the thresholds are set on the default layout
+    (e.g. the brows 30%), and for another layout, or markers missing, they scale with the region's share of the
+    markers against its share there, so that 20 brow landmarks among MediaPipe's 468 need as much motion per
+    landmark as 6 brow markers among 39 do."""
     energy = np.sum(disp**2, axis=1)
     total = energy.sum()
     if total <= 0:
         return "no motion"
+    where = {n: i for i, n in enumerate(names)}
+
+    def members(region: str) -> list[int]:
+        return [where[n] for n in layout.regions.get(region, ()) if n in where]
 
     def share(region: str) -> float:
-        idx = [names.index(n) for n in layout.regions.get(region, ()) if n in names]
+        idx = members(region)
         return float(energy[idx].sum() / total) if idx else 0.0
 
     def mean_disp(region: str) -> np.ndarray:
-        idx = [names.index(n) for n in layout.regions.get(region, ()) if n in names]
+        idx = members(region)
         return disp[idx].mean(axis=0) if idx else np.zeros(3)
 
+    def needs(threshold: float, *regions: str) -> float:
+        """The share ``regions`` must carry: ``threshold`` on the default layout, scaled by marker counts."""
+        if layout is DEFAULT_LAYOUT and len(names) == DEFAULT_LAYOUT.n_markers:
+            return threshold
+        here = sum(len(members(r)) for r in regions) / max(len(names), 1)
+        there = sum(len(DEFAULT_LAYOUT.regions.get(r, ())) for r in regions) / DEFAULT_LAYOUT.n_markers
+        return threshold * here / there if there > 0 and here > 0 else threshold
+
     lips = share("upper_lip") + share("lower_lip") + share("mouth_corners")
-    parts: list[str] = []
-    jd = mean_disp("jaw")
+    depth = float(getattr(layout, "depth_weight", 1.0))  # a tracker's depth is its guess: it counts less
+    seen = disp * np.array([1.0, 1.0, depth])
+    biggest = np.abs(seen).max()
+    groups: list[tuple[float, list[str]]] = []  # (strength: share over the share needed, phrases)
+    mouth: list[str] = []
+    jd = mean_disp("jaw") * np.array([1.0, 1.0, depth])
     lip_motion = max(np.linalg.norm(mean_disp("lower_lip")), np.linalg.norm(mean_disp("upper_lip")))
-    if share("jaw") > 0.2 and np.linalg.norm(jd) >= 0.6 * lip_motion:
+    strength = share("jaw") / needs(0.2, "jaw")
+    if strength > 1 and np.linalg.norm(jd) >= 0.6 * lip_motion:
         axis = int(np.argmax(np.abs(jd)))
         if axis == 1:
-            parts.append("opens the jaw" if jd[1] < 0 else "closes the jaw")
+            mouth.append("opens the jaw" if jd[1] < 0 else "closes the jaw")
         elif axis == 0:
-            parts.append("moves the jaw sideways (lateral jaw)")
+            mouth.append("moves the jaw sideways (lateral jaw)")
         else:
-            parts.append("pushes the jaw forward" if jd[2] > 0 else "pulls the jaw back")
-    if lips > 0.25:
-        ld = (mean_disp("upper_lip") + mean_disp("lower_lip")) / 2
-        corners = [names.index(n) for n in layout.regions.get("mouth_corners", ()) if n in names]
+            mouth.append("pushes the jaw forward" if jd[2] > 0 else "pulls the jaw back")
+    lip_strength = lips / needs(0.25, "upper_lip", "lower_lip", "mouth_corners")
+    if lip_strength > 1:
+        ld = (mean_disp("upper_lip") + mean_disp("lower_lip")) / 2 * depth
+        gap = mean_disp("lower_lip")[1] - mean_disp("upper_lip")[1]  # < 0: the lips part
+        corners = members("mouth_corners")
         spread = 0.0
         if len(corners) >= 2:
             xs = np.array([layout.neutral[layout.index(names[i])][0] for i in corners])
             spread = float(np.sum(np.sign(xs) * disp[corners, 0]) / len(corners))
-        if ld[2] > 0.3 * np.abs(disp).max():
-            parts.append("protrudes the lips")
-        elif ld[2] < -0.3 * np.abs(disp).max():
-            parts.append("pulls the lips back")
-        if abs(spread) > 0.3 * np.abs(disp).max():
-            parts.append("spreads the lips" if spread > 0 else "narrows the lips")
-    if share("brows") > 0.3:
-        parts.append("raises the brows" if mean_disp("brows")[1] > 0 else "lowers the brows")
-    if share("eyes") > 0.3:
-        parts.append("closes the eyes (blink)" if mean_disp("eyes")[1] < 0 else "opens the eyes")
-    if share("cheeks") > 0.3:
-        parts.append("moves the cheeks")
+        if not mouth and abs(gap) > 0.3 * biggest:
+            mouth.append("opens the mouth" if gap < 0 else "closes the mouth")
+        if ld[2] > 0.3 * biggest:
+            mouth.append("protrudes the lips")
+        elif ld[2] < -0.3 * biggest:
+            mouth.append("pulls the lips back")
+        if abs(spread) > 0.3 * biggest:
+            mouth.append("spreads the lips" if spread > 0 else "narrows the lips")
+    if mouth:
+        groups.append((max(strength, lip_strength), mouth))
+    strength = share("brows") / needs(0.3, "brows")
+    if strength > 1:
+        groups.append((strength, ["raises the brows" if mean_disp("brows")[1] > 0 else "lowers the brows"]))
+    strength = share("eyes") / needs(0.3, "eyes")
+    if strength > 1:
+        groups.append((strength, ["closes the eyes (blink)" if mean_disp("eyes")[1] < 0 else "opens the eyes"]))
+    strength = share("cheeks") / needs(0.3, "cheeks")
+    if strength > 1:
+        groups.append((strength, ["moves the cheeks"]))
+    groups.sort(key=lambda g: -g[0])  # the strongest motion is said first
+    parts = [p for _, phrases in groups for p in phrases]
     return ", ".join(parts) if parts else "a mixed motion"
 
 
 def describe(model: FaceModel, n: int | None = None, top: int = 5) -> list[ComponentReading]:
-    """Readings of the leading ``n`` components (all by default): top markers and, with a layout, words."""
+    """Readings of the leading ``n`` components (all by default): top markers and, with a layout, words.
+
+    Directions (up, forward, +x toward the subject's left) are the layout's frame: a landmark layout's capture,
+    in its tracker's axes, is turned into it by fitting the mean face onto the layout's neutral
+    (:func:`~puppet.capture.landmarks.face_rotation`); without a layout they are the capture's own axes."""
+    from puppet.capture.landmarks import face_rotation, skull_relative
+
     names = model.names
     layout = layout_for(names)
+    rot = face_rotation(layout, names, model.mean)
     n = model.k if n is None else min(n, model.k)
     out = []
     for i in range(n):
-        disp = (model.components[i] * model.stddev[i]).reshape(-1, 3)
+        disp = (model.components[i] * model.stddev[i]).reshape(-1, 3) @ rot.T
         mag = np.linalg.norm(disp, axis=1)
         order = np.argsort(mag)[::-1][:top]
         tops = [(names[j], float(mag[j]), _direction(disp[j])) for j in order]
-        reading = _reading(names, disp, layout) if layout else "moves " + ", ".join(t[0] for t in tops[:3])
+        if layout:
+            reading = _reading(names, skull_relative(layout, names, disp), layout)
+        else:
+            reading = "moves " + ", ".join(t[0] for t in tops[:3])
         out.append(
             ComponentReading(
                 i + 1, float(model.explained_variance_ratio[i]), float(model.stddev[i]), tops, reading
@@ -212,7 +288,8 @@ def describe(model: FaceModel, n: int | None = None, top: int = 5) -> list[Compo
 def scores(model: FaceModel, capture: Capture) -> np.ndarray:
     """Each frame's coefficients in sigma, (N, k), from a cleaned capture with the model's markers."""
     order = [capture.index(n) for n in model.names]
-    flat = capture.frames[:, order].reshape(capture.n_frames, -1)
+    same = order == list(range(capture.n_markers))  # the capture the model came from: no reordered copy
+    flat = capture.flat() if same else capture.frames[:, order].reshape(capture.n_frames, -1)
     return model.project(flat)
 
 

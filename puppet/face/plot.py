@@ -24,22 +24,42 @@ def _scree(ax, model: FaceModel):
     return ax
 
 
-def plot_model(model: FaceModel, path: str | Path, n_components: int = 4) -> Path:
-    """Write a PNG: the variance explained per component, then for each of the leading ``n_components`` the mean
-    face from the front and the side, with arrows showing the motion of +1 sigma (magnified to be seen)."""
+VIEWS = (
+    # (horizontal axis, vertical axis, what the view is, the horizontal axis's word)
+    (0, 1, "front view: the face looks at you", "its left \u2192"),
+    (2, 1, "side view: the face looks right \u2192", "forward \u2192"),
+)
+"""The two views of each component: front (x, y), the face's left (+x) on the right as when it faces you; side
+(z, y), its front (+z) to the right. Both have y up."""
+UP = "up \u2192"
+"""The vertical axis's word: the label is turned a quarter, so its arrow points up."""
+LIMIT_MARGIN = 0.08
+"""The margin around every marker and arrow tip, a fraction of the view's larger span."""
+
+
+def view_limits(points: np.ndarray, arrows: np.ndarray, margin: float = LIMIT_MARGIN):
+    """Axis limits ``((x0, x1), (y0, y1))`` that hold every point (N, 2) and every arrow's tip (points +
+    arrows), with ``margin`` times the larger span around them."""
+    ends = np.concatenate([points, points + arrows])
+    lo, hi = ends.min(axis=0), ends.max(axis=0)
+    pad = margin * max(float((hi - lo).max()), 1e-9)
+    return (float(lo[0] - pad), float(hi[0] + pad)), (float(lo[1] - pad), float(hi[1] + pad))
+
+
+def model_figure(model: FaceModel, n_components: int = 4):
+    """The figure :func:`plot_model` writes (a matplotlib Figure; close it when done)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    path = Path(path)
     n = min(n_components, model.k)
     mean = model.mean.reshape(-1, 3)
     names = model.names
     links = [
         (names.index(a), names.index(b)) for a, b in model.metadata.get("links", []) if a in names and b in names
     ]
-    fig = plt.figure(figsize=(4.0 * max(n, 2), 8.6), constrained_layout=True)
+    fig = plt.figure(figsize=(4.0 * max(n, 2), 9.4), constrained_layout=True)
     grid = fig.add_gridspec(3, max(n, 2), height_ratios=[1.0, 1.35, 1.35])
     ax = _scree(fig.add_subplot(grid[0, :]), model)
     ax.set_title(f"{model.metadata.get('source') or 'face model'}: {model.k} components")
@@ -54,7 +74,7 @@ def plot_model(model: FaceModel, path: str | Path, n_components: int = 4) -> Pat
         height = float(np.ptp(mean[:, 1])) or 1.0
         gain = 0.15 * height / max(float(np.abs(disp).max()), 1e-12)
         disp = disp * gain
-        for row, (h, v, label) in enumerate([(0, 1, "front (x, y)"), (2, 1, "side (z, y)")]):
+        for row, (h, v, label, across) in enumerate(VIEWS):
             a = fig.add_subplot(grid[1 + row, i])
             for p, q in links:
                 if row == 1 and min(mean[p, 0], mean[q, 0]) < -1e-6:
@@ -65,15 +85,30 @@ def plot_model(model: FaceModel, path: str | Path, n_components: int = 4) -> Pat
                 mean[:, h], mean[:, v], disp[:, h], disp[:, v],
                 angles="xy", scale_units="xy", scale=1.0, color="#c44e52", width=0.006, zorder=3,
             )  # fmt: skip
-            a.set_aspect("equal")
+            (x0, x1), (y0, y1) = view_limits(mean[:, [h, v]], disp[:, [h, v]])
+            a.set_xlim(x0, x1)  # quiver leaves the limits to the points: the arrows' tips are put in too
+            a.set_ylim(y0, y1)
+            a.set_aspect("equal", adjustable="box")
             a.set_xticks([])
             a.set_yticks([])
             if row == 0:
                 title = f"PC{i + 1} ({model.explained_variance_ratio[i] * 100:.1f}%)"
                 if readings.get(i + 1):
-                    title += "\n" + readings[i + 1]
+                    title += "\n" + "\n".join(textwrap.wrap(readings[i + 1], 44))
                 a.set_title(title, fontsize=9)
-            a.set_xlabel(f"{label}, arrows +1 sigma x{gain:.0f}", fontsize=8)
+            a.set_xlabel(f"{across}\n{label}\narrows: +1 sigma x{gain:.0f}", fontsize=8)
+            a.set_ylabel(UP, fontsize=8)
+    return fig
+
+
+def plot_model(model: FaceModel, path: str | Path, n_components: int = 4) -> Path:
+    """Write a PNG: the variance explained per component, then for each of the leading ``n_components`` the mean
+    face from the front and the side, with arrows showing the motion of +1 sigma (magnified to be seen), each
+    view labelled with the way the face looks and its axes, its limits holding every arrow."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fig = model_figure(model, n_components)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -30,6 +30,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from puppet.capture.clean import umeyama
+from puppet.capture.landmarks import IBUG_TO_MEDIAPIPE
 from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout
 from puppet.errors import FacepuppetError
 from puppet.face.meshbind import vertex_normals
@@ -48,18 +49,7 @@ LOD_SUFFIX = "_lod.npz"
 MARKER_SETS = ("layout39", "ibug68", "mediapipe68")
 """The correspondences :meth:`FaceRig.markers` knows."""
 
-MEDIAPIPE_68: tuple[int, ...] = (
-    # jaw line 0-16, from the subject's right (image left)
-    162, 234, 93, 58, 172, 136, 149, 148, 152, 377, 378, 365, 397, 288, 323, 454, 389,
-    # brows: right 17-21, left 22-26
-    71, 63, 105, 66, 107, 336, 296, 334, 293, 301,
-    # nose bridge 27-30, nostrils 31-35
-    168, 197, 5, 4, 75, 97, 2, 326, 305,
-    # right eye 36-41, left eye 42-47
-    33, 160, 158, 133, 153, 144, 362, 385, 387, 263, 373, 380,
-    # outer lip 48-59, inner lip 60-67
-    61, 39, 37, 0, 267, 269, 291, 405, 314, 17, 84, 181, 78, 82, 13, 312, 308, 317, 14, 87,
-)  # fmt: skip
+MEDIAPIPE_68: tuple[int, ...] = IBUG_TO_MEDIAPIPE
 """MediaPipe FaceMesh index of each iBUG landmark 0..67 (the community table; see the module docstring)."""
 
 _REQUIRED = ("neutral", "triangles", "names", "deltas", "landmark_vertices", "rigid_vertices", "parts")

@@ -298,16 +298,19 @@ class Engine:
             out[i] = self.step(batch, t)
         return out
 
-    def advance(self, events: Iterable, now: float) -> list[tuple[float, np.ndarray, list]]:
+    def advance(
+        self, events: Iterable, now: float, catch_up: float | None = MAX_CATCH_UP
+    ) -> list[tuple[float, np.ndarray, list]]:
         """Advance the engine's clock to ``now`` (seconds on the devices' clock): one step per period that has
         come due since the last, several in a slow frame and none in a fast one, each taking the events stamped
         up to its time (later ones wait for their step). Filters therefore always see the true period, whatever
         calls this and how often. Returns the steps made, ``(t, coefficients, events it used)``. More than
-        :data:`MAX_CATCH_UP` behind, the missed steps are skipped (counted as late) rather than rushed."""
+        ``catch_up`` seconds behind (:data:`MAX_CATCH_UP`, for a display), the missed steps are skipped (counted
+        as late) rather than rushed; with None every step is made, however late (a recording loses no frame)."""
         self._pending.extend(events)
         if self._next_t is None:
             self._next_t = now
-        if now - self._next_t > MAX_CATCH_UP:
+        if catch_up is not None and now - self._next_t > catch_up:
             missed = int((now - self._next_t) / self.period)
             self.stats.late_frames += missed
             self._next_t += missed * self.period
@@ -337,7 +340,8 @@ class Engine:
     ) -> FrameStats:
         """The headless loop: sleep until the next step is due, then :meth:`advance` to the clock and hand each
         step to ``on_frame(t, coefficients, events used)`` (which may return False to stop). ``seconds`` of
-        steps are made from one period after the start."""
+        steps are made from one period after the start, every one of them: after a stall the missed steps are
+        made at once (late, on their own times), so a headless recording has no gap in its frame clock."""
         start = clock()
         self._next_t = start + self.period
         end = None if seconds is None else start + seconds + 1e-9
@@ -349,7 +353,7 @@ class Engine:
                 now = max(clock(), self._next_t + _SLACK)
             if end is not None:
                 now = min(now, end)
-            for t, c, used in self.advance(drain(), now):
+            for t, c, used in self.advance(drain(), now, catch_up=None):
                 if on_frame is not None and on_frame(t, c, used) is False:
                     return self.stats
         return self.stats

@@ -105,15 +105,19 @@ class LiveRig:
         """(k,) bool: the driven components whose controls have sent a value (the rest follow playback)."""
         return self.engine.driven & self.engine.state.active
 
-    def poll(self, now: float | None = None) -> np.ndarray:
+    def poll(self, now: float | None = None, recording: bool = False) -> np.ndarray:
         """Drain the queue and advance the engine to the clock (as many steps as have come due); returns the
-        (k,) coefficients of the latest step (never an interpolation, which would show the face a step late)."""
+        (k,) coefficients of the latest step (never an interpolation, which would show the face a step late).
+        While ``recording``, a stall skips no step (each is made, late), so the take has no gap."""
         events = self.events.drain()
         self.last_events = events
         if self.keep_log:
             self.log.extend(events)
         now = self.clock() if now is None else now
-        self.last_steps = self.engine.advance(events, now)
+        if recording:
+            self.last_steps = self.engine.advance(events, now, catch_up=None)
+        else:
+            self.last_steps = self.engine.advance(events, now)
         return self.engine.coefficients
 
     def keyboard(self):

@@ -45,6 +45,8 @@ class Overlay:
         self._texts: list[tuple[str, float, float, Color, bool]] = []
         self._cache: OrderedDict[tuple[str, bool], tuple[object, int, int]] = OrderedDict()
         self._cache_size = cache
+        self.drawn: list[tuple[str, float, float, int, int, bool]] = []
+        """The text the last :meth:`flush` drew: (string, x, y, width, height, small) per line, for tests."""
 
     # -- queueing ------------------------------------------------------------------------------------------
     def rect(self, x: float, y: float, w: float, h: float, color: Color) -> None:
@@ -113,8 +115,10 @@ class Overlay:
             self._rect_prog["screen"].value = (float(width), float(height))
             self._rect_vao.render(moderngl.TRIANGLES, vertices=len(data) // 6)
         self._text_prog["screen"].value = (float(width), float(height))
+        self.drawn = []
         for s, x, y, color, small in self._texts:
             tex, w, h = self._texture(s, small)
+            self.drawn.append((s, x, y, w, h, small))
             tex.use(0)
             self._text_prog["tex"].value = 0
             self._text_prog["box"].value = (float(round(x)), float(round(y)), float(w), float(h))

@@ -88,3 +88,54 @@ class StudioState:
 
     def tick(self, dt: float) -> None:
         self.playback.tick(dt)
+
+
+@dataclass(frozen=True)
+class ControlReading:
+    """One mapped control of a device as the panel lists it: its name, what it moves, and its value now."""
+
+    control: str
+    target: str
+    value: float  # the control's latest value (NaN until it has sent one); a button: 1 down (or latched), 0 up
+    button: bool = False
+
+    @property
+    def label(self) -> str:
+        return f"{self.control} -> {self.target}"
+
+    @property
+    def reading(self) -> str:
+        if self.button:
+            return "on" if self.value >= 0.5 else "off"
+        return "--" if self.value != self.value else f"{self.value:.2f}"
+
+
+def target_label(target: str) -> str:
+    """A mapping's target as the panel names it: ``pc3`` -> ``PC3``, ``pose:smile`` -> ``pose smile``."""
+    if target.startswith("pose:"):
+        return f"pose {target[5:]}"
+    return target.upper() if target.startswith("pc") else target
+
+
+def mapped_controls(mapping, mapping_state, device: str) -> list[ControlReading]:
+    """The controls ``mapping`` maps for ``device`` (entries that name another device left out), in the file's
+    order, one per control (an x/y entry gives two), with the values the running ``mapping_state``
+    (a :class:`puppet.live.evaluator.MappingState`, read only) holds for them."""
+    chans = getattr(mapping_state, "chans", ())
+    where = {(id(ch.entry), ch.j): c for c, ch in enumerate(chans)}
+    raw = getattr(mapping_state, "raw", ())
+    out = []
+    for e in mapping.entries:
+        if e.device is not None and not (e.device == device or e.device in device):
+            continue
+        for j, (control, target) in enumerate(zip(e.controls, e.targets, strict=False)):
+            c = where.get((id(e), j))
+            if c is None:
+                value = float("nan")
+            elif e.button is not None:
+                held = mapping_state.latched if e.button == "toggle" else mapping_state.pressed
+                value = 1.0 if held[c] else 0.0
+            else:
+                value = float(raw[c]) if c < len(raw) else float("nan")
+            out.append(ControlReading(control, target_label(target), value, e.button is not None))
+    return out

@@ -6,6 +6,7 @@ behaviour under the mouse is tested without a display.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 
@@ -24,6 +25,15 @@ class Rect:
     @property
     def center(self) -> tuple[float, float]:
         return (self.x + self.w / 2, self.y + self.h / 2)
+
+    def inside(self, other: Rect) -> bool:
+        """True when this rectangle lies wholly within ``other`` (edges may touch)."""
+        return (
+            self.x >= other.x
+            and self.y >= other.y
+            and self.x + self.w <= other.x + other.w
+            and self.y + self.h <= other.y + other.h
+        )
 
 
 PANEL_WIDTH = 250
@@ -141,3 +151,133 @@ KEYS: tuple[tuple[str, str], ...] = (
     ("Esc or Q", "quit"),
 )
 """The key bindings, shown by the help overlay and the README."""
+
+
+# ------------------------------------------------------------------------------------------------ text layout
+Measure = Callable[[str, bool], tuple[int, int]]
+"""``measure(text, small) -> (width, height)`` in pixels: the font's metrics (pygame's ``Font.size``)."""
+ELLIPSIS = "\u2026"
+
+
+@dataclass(frozen=True)
+class TextRow:
+    """One line of text as drawn: its string, where it goes (its rectangle is the rendered text's), which font
+    and a colour (RGBA)."""
+
+    text: str
+    rect: Rect
+    small: bool = False
+    color: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class TextBox:
+    """A box of the window (the help overlay, the panel, the status line) and the text rows drawn in it."""
+
+    name: str
+    rect: Rect
+    rows: tuple[TextRow, ...]
+
+
+def text_row(
+    measure: Measure, text: str, x: float, y: float, small: bool = False, color=(1.0, 1.0, 1.0, 1.0)
+) -> TextRow:
+    """A row of ``text`` with its top left at (x, y), its rectangle measured."""
+    w, h = measure(text or " ", small)
+    return TextRow(text, Rect(x, y, w, h), small, color)
+
+
+def fit_text(text: str, width: float, measure: Measure, small: bool = False) -> str:
+    """``text``, or as much of it as fits in ``width`` pixels followed by an ellipsis (empty when not even the
+    ellipsis fits)."""
+    if measure(text or " ", small)[0] <= width:
+        return text
+    lo, hi = 0, len(text)  # the longest prefix that fits with the ellipsis: binary search
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if measure(text[:mid].rstrip() + ELLIPSIS, small)[0] <= width:
+            lo = mid
+        else:
+            hi = mid - 1
+    out = text[:lo].rstrip() + ELLIPSIS
+    return out if measure(out, small)[0] <= width else ""
+
+
+def wrap_text(text: str, width: float, measure: Measure, small: bool = False) -> list[str]:
+    """``text`` broken at spaces into lines no wider than ``width`` pixels (a word too long for a line of its own
+    is cut with an ellipsis)."""
+    if measure(text or " ", small)[0] <= width:
+        return [text]
+    lines: list[str] = []
+    line = ""
+    for word in text.split():
+        trial = f"{line} {word}" if line else word
+        if measure(trial, small)[0] <= width:
+            line = trial
+            continue
+        if line:
+            lines.append(line)
+        line = fit_text(word, width, measure, small)
+    if line or not lines:
+        lines.append(line)
+    return lines
+
+
+HELP_MARGIN = 10
+"""The least gap (pixels) between the help overlay and the window's edges."""
+HELP_PAD = 14
+HELP_GAP = 24
+"""Between the help overlay's key column and its description column."""
+HELP_TITLE = (0.98, 0.85, 0.35, 1.0)
+HELP_KEY = (0.92, 0.93, 0.95, 1.0)
+HELP_DESC = (0.62, 0.65, 0.70, 1.0)
+
+
+def help_layout(
+    width: int, height: int, measure: Measure, keys: Sequence[tuple[str, str]] | None = None
+) -> TextBox:
+    """The help overlay in a ``width`` x ``height`` window: a box sized to its rows as the font measures them,
+    centred. Descriptions too wide for the window wrap onto more lines; rows too many for its height take the
+    small font, and if they still do not fit the last row says how many more there are."""
+    keys = KEYS if keys is None else keys
+    room_w = max(width - 2 * HELP_MARGIN, 1)
+    room_h = max(height - 2 * HELP_MARGIN, 1)
+    title = "keys"
+    for small in (False, True):
+        line_h = measure("Ag", small)[1] + (7 if not small else 4)
+        key_w = max(measure(k, small)[0] for k, _ in keys)
+        key_w = min(key_w, max(room_w // 3, 1))
+        desc_room = max(room_w - 2 * HELP_PAD - key_w - HELP_GAP, 1)
+        lines = [([fit_text(k, key_w, measure, small)], wrap_text(d, desc_room, measure, small)) for k, d in keys]
+        title_h = measure(title, small)[1] + 10
+        n_lines = sum(max(len(d), 1) for _, d in lines)
+        box_h = HELP_PAD // 2 + title_h + n_lines * line_h + HELP_PAD // 2
+        if box_h <= room_h:
+            break
+    desc_w = max(measure(line or " ", small)[0] for _, d in lines for line in d)
+    box_w = min(2 * HELP_PAD + key_w + HELP_GAP + desc_w, room_w)
+    max_lines = max(int((room_h - HELP_PAD - title_h) // line_h), 0)
+    box_h = min(box_h, HELP_PAD // 2 + title_h + max_lines * line_h + HELP_PAD // 2)
+    x0 = max((width - box_w) / 2, HELP_MARGIN)
+    y0 = max((height - box_h) / 2, HELP_MARGIN)
+    x_key, x_desc = x0 + HELP_PAD, x0 + HELP_PAD + key_w + HELP_GAP
+    rows = [text_row(measure, title, x_key, y0 + HELP_PAD // 2 + 1, small, HELP_TITLE)]
+    y = y0 + HELP_PAD // 2 + title_h
+    if n_lines > max_lines:  # keep whole keys and a last line that says how many are left out
+        kept, used = 0, 0
+        while kept < len(lines) and used + len(lines[kept][1]) <= max_lines - 1:
+            used += len(lines[kept][1])
+            kept += 1
+    else:
+        kept = len(lines)
+    for key, desc in lines[:kept]:
+        rows.append(text_row(measure, key[0], x_key, y + 1, small, HELP_KEY))
+        for line in desc:
+            rows.append(text_row(measure, line, x_desc, y + 1, small, HELP_DESC))
+            y += line_h
+    if kept < len(lines) and max_lines > 0:
+        more = fit_text(
+            f"and {len(lines) - kept} more keys: enlarge the window", box_w - 2 * HELP_PAD, measure, small
+        )
+        rows.append(text_row(measure, more, x_key, y + 1, small, HELP_DESC))
+    return TextBox("help", Rect(x0, y0, box_w, box_h), tuple(rows))

@@ -18,8 +18,8 @@ import numpy as np
 from puppet.face.editor import FaceEditor
 from puppet.face.model import FaceModel
 from puppet.live.playback import Playback
-from puppet.studio.state import StudioState
-from puppet.studio.ui import KEYS, Layout
+from puppet.studio.state import StudioState, mapped_controls
+from puppet.studio.ui import Layout, Rect, TextBox, TextRow, fit_text, help_layout, text_row
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
@@ -381,7 +381,7 @@ class StudioWindow:
 
     def _poll_rig(self) -> None:
         if self.rig is not None:
-            self.state.live = self.rig.poll()
+            self.state.live = self.rig.poll(recording=self.recorder.state == "recording")
             self.state.live_mask = self.rig.active
             # a device that sends NaN or infinities: its values are dropped; said once per device
             for dev in self.rig.engine.stats.nonfinite:
@@ -709,23 +709,136 @@ class StudioWindow:
                 obj.release()
             self._scaled = None
 
+    # ------------------------------------------------------------------ text
+    def measure(self, text: str, small: bool = False) -> tuple[int, int]:
+        """Width and height in pixels of a line of text in the overlay's fonts."""
+        return self.overlay.text_size(text, small)
+
+    def text_layout(self) -> list[TextBox]:
+        """Every text row the window draws this frame, laid out in its box: the panel (sliders, devices), the
+        status line, the edit hint over the new face in edit mode and the help overlay when shown. What
+        :meth:`draw` draws, as data: each row is measured with the overlay's fonts and cut to fit its box."""
+        boxes = [self._panel_text()[0], self._status_text()]
+        if self.edit_mode:
+            boxes.append(self._edit_text())
+        if self.show_help:
+            boxes.append(help_layout(self.size[0], self.size[1], self.measure))
+        return boxes
+
+    def _draw_rows(self, rows) -> None:
+        for row in rows:
+            self.overlay.text(row.text, row.rect.x, row.rect.y, row.color, row.small)
+
+    def _panel_text(self) -> tuple[TextBox, list[tuple[float, float, tuple]]]:
+        """The panel's text rows, and the devices' status dots (x, y, colour)."""
+        lay, st, m = self.layout, self.state, self.measure
+        p = lay.panel
+        bottom = p.y + p.h - 4
+        inner = p.w - 24
+
+        def row(text: str, x: float, y: float, color, small: bool = False, width: float | None = None):
+            return text_row(m, fit_text(text, inner if width is None else width, m, small), x, y, small, color)
+
+        rows = [row("components (sigma)", 12, 8, DIM)]
+        shown = st.coefficients()
+        n = min(st.k, lay.rows_visible())
+        for i in range(n):
+            r, track = lay.row(i), lay.track(i)
+            held = not np.isnan(st.overrides[i])
+            selected = self.edit_mode and self.edit_component == i
+            value = f"{shown[i]:+.2f}" + ("  held" if held else "")
+            vw, _ = m(value, True)
+            rows.append(row(value, track.x + track.w - vw, r.y + 4, HELD if held else DIM, True, vw))
+            rows.append(row(f"PC{i + 1}", track.x, r.y + 2, SELECT if selected else TEXT, width=track.w - vw - 6))
+        y = lay.row(n).y + 6
+        right = "character" if self.character is not None else "new face"
+        more = f"{st.k - n} more components: enlarge the window   " if n < st.k else ""
+        for dy, text in (
+            (0, f"{more}limits +-{float(st.limits.max()):g} sigma, norm <= {self.model.max_norm:.2f}"),
+            (16, f"left: captured face   right: {right}"),
+        ):
+            if y + dy + m(text, True)[1] <= bottom:
+                rows.append(row(text, 12, y + dy, DIM, True))
+        dots: list[tuple[float, float, tuple]] = []
+        if self.rig is not None and y + 44 + m("devices", False)[1] <= bottom:
+            dev_rows, dots = self._device_text(y + 44, bottom, p.w)
+            rows += dev_rows
+        return TextBox("panel", Rect(p.x, p.y, p.w, p.h), tuple(rows)), dots
+
+    def _device_text(self, y: float, bottom: float, width: float) -> tuple[list[TextRow], list]:
+        """The devices' rows from ``y`` down to ``bottom``: for each device its name (a dot for its status) and
+        one row per mapped control, ``control -> target`` and its value; what does not fit is counted in an
+        "and N more" row, the room shared out between the devices."""
+        m = self.measure
+        colours = {"open": (0.45, 0.85, 0.45, 1.0), "disconnected": (0.95, 0.40, 0.35, 1.0)}
+        rows = [text_row(m, "devices", 12, y, False, DIM)]
+        line = 15
+        top = y + 20
+        cap = max(int((bottom - top - m("Ag", True)[1]) // line) + 1, 0)  # rows that fit
+        devs = []
+        for st in self.rig.status():
+            detail = None
+            if st.status == "disconnected" and st.error:
+                detail = "disconnected: " + st.error
+            elif st.status != "open":
+                detail = st.status
+            devs.append((st, detail, mapped_controls(self.rig.mapping, self.rig.engine.state, st.name)))
+        if not devs:
+            return [*rows, text_row(m, "none", 26, top, True, DIM)], []
+        fixed = [1 + (detail is not None) for _, detail, _ in devs]
+        shown_devs = len(devs)
+        if sum(fixed) > cap:  # not even every device's name: as many as fit, and a row for the rest
+            shown_devs, used = 0, 0
+            while shown_devs < len(devs) and used + fixed[shown_devs] <= cap - 1:
+                used += fixed[shown_devs]
+                shown_devs += 1
+        budget = max(cap - sum(fixed[:shown_devs]) - (shown_devs < len(devs)), 0)
+        counts = [len(c) for _, _, c in devs[:shown_devs]]
+        alloc = [0] * shown_devs
+        while budget > 0 and any(a < c for a, c in zip(alloc, counts, strict=True)):
+            for i in range(shown_devs):  # round robin: the room shared fairly between the devices
+                if budget and alloc[i] < counts[i]:
+                    alloc[i] += 1
+                    budget -= 1
+        dots = []
+        yy = top
+        inner = width - 12 - 26
+        for (st, detail, controls), a in zip(devs[:shown_devs], alloc, strict=True):
+            dots.append((12, yy + 2, colours.get(st.status, DIM)))
+            rows.append(text_row(m, fit_text(st.name, inner, m, True), 26, yy, True, TEXT))
+            yy += line
+            if detail is not None:
+                rows.append(text_row(m, fit_text(detail, inner, m, True), 26, yy, True, DIM))
+                yy += line
+            listed = controls if a >= len(controls) else controls[: max(a - 1, 0)]
+            for c in listed:
+                vw, _ = m(c.reading, True)
+                rows.append(
+                    text_row(m, c.reading, width - 12 - vw, yy, True, FOLLOW if c.value == c.value else DIM)
+                )
+                label = fit_text(c.label, inner - 8 - vw - 8, m, True)
+                rows.append(text_row(m, label, 34, yy, True, DIM))
+                yy += line
+            if len(listed) < len(controls) and a > 0:
+                more = fit_text(f"and {len(controls) - len(listed)} more", inner - 8, m, True)
+                rows.append(text_row(m, more, 34, yy, True, DIM))
+                yy += line
+        if shown_devs < len(devs):
+            more = fit_text(f"and {len(devs) - shown_devs} more devices", inner, m, True)
+            rows.append(text_row(m, more, 26, yy, True, DIM))
+        return rows, dots
+
     def _draw_panel(self) -> None:
         ov, lay, st = self.overlay, self.layout, self.state
         p = lay.panel
         ov.rect(p.x, p.y, p.w, p.h, PANEL_BG)
-        ov.text("components (sigma)", 12, 8, DIM)
         raw, shown = st.raw(), st.coefficients()
         for i in range(min(st.k, lay.rows_visible())):
             row, track = lay.row(i), lay.track(i)
             lim = float(st.limits[i])
             held = not np.isnan(st.overrides[i])
-            label = f"PC{i + 1}"
             if self.edit_mode and self.edit_component == i:
                 ov.rect(row.x + 2, row.y, row.w - 4, row.h - 2, (0.30, 0.27, 0.15, 1.0))
-            ov.text(label, track.x, row.y + 2, SELECT if self.edit_component == i and self.edit_mode else TEXT)
-            value = f"{shown[i]:+.2f}" + ("  held" if held else "")
-            vw, _ = ov.text_size(value, small=True)
-            ov.text(value, track.x + track.w - vw, row.y + 4, HELD if held else DIM, small=True)
             ov.rect(track.x, track.y + 3, track.w, 4, TRACK)
             zx = lay.value_x(i, 0.0, lim)
             ov.rect(zx - 0.5, track.y, 1, 10, DIM)
@@ -737,33 +850,14 @@ class StudioWindow:
             if abs(x_raw - x_shown) > 1.0:
                 ov.rect(x_raw - 1, track.y, 2, 10, (0.8, 0.35, 0.35, 0.9))  # where it was asked to go
             ov.rect(x_shown - 4, track.y - 1, 8, 12, HELD if held else FOLLOW)
-        n = min(st.k, lay.rows_visible())
-        y = lay.row(n).y + 6
-        ov.text(
-            f"limits +-{float(st.limits.max()):g} sigma, norm <= {self.model.max_norm:.2f}", 12, y, DIM, small=True
-        )
-        right = "character" if self.character is not None else "new face"
-        ov.text(f"left: captured face   right: {right}", 12, y + 16, DIM, small=True)
-        if self.rig is not None:
-            self._draw_devices(y + 44)
+        box, dots = self._panel_text()
+        for x, y, colour in dots:
+            ov.rect(x, y, 8, 8, colour)
+        self._draw_rows(box.rows)
 
-    def _draw_devices(self, y: float) -> None:
-        ov = self.overlay
-        ov.text("devices", 12, y, DIM)
-        colours = {"open": (0.45, 0.85, 0.45, 1.0), "disconnected": (0.95, 0.40, 0.35, 1.0)}
-        for i, st in enumerate(self.rig.status()):
-            yy = y + 20 + 36 * i
-            ov.rect(12, yy + 4, 8, 8, colours.get(st.status, DIM))
-            ov.text(st.name[:28], 26, yy, TEXT, small=True)
-            detail = st.last or st.status
-            if st.status == "disconnected" and st.error:
-                detail = "disconnected: " + st.error
-            ov.text(detail[:36], 26, yy + 15, DIM, small=True)
-
-    def _draw_status(self) -> None:
-        ov, st = self.overlay, self.state
+    def _status_text(self) -> TextBox:
+        st, m = self.state, self.measure
         s = self.layout.status
-        ov.rect(s.x, s.y, s.w, s.h, (0.09, 0.10, 0.11, 1.0))
         pb = st.playback
         play = "mean" if st.at_mean else ("playing" if pb.playing else "paused")
         parts = [
@@ -795,36 +889,43 @@ class StudioWindow:
             parts.append(f"punch {rec.punch[0]:.1f}-{rec.punch[1]:.1f} s")
         if self.message and self.clock() < self._message_until:
             parts.append(self.message)
-        ov.text("   |   ".join(parts), 10, s.y + 6, TEXT)
         hint = "H: keys"
-        hw, _ = ov.text_size(hint)
-        ov.text(hint, s.w - hw - 10, s.y + 6, DIM)
+        hw, _ = m(hint, False)
+        rows = []
+        if hw + 20 <= s.w:
+            rows.append(text_row(m, hint, s.w - hw - 10, s.y + 6, False, DIM))
+        text = fit_text("   |   ".join(parts), s.w - 10 - (hw + 30 if rows else 10), m)
+        rows.insert(0, text_row(m, text, s.x + 10, s.y + 6, False, TEXT))
+        return TextBox("status", s, tuple(rows))
 
-    def _draw_edit_hints(self) -> None:
-        pix = self.marker_pixels("right")
-        for x, y in pix:
-            self.overlay.frame(x - 5, y - 5, 10, 10, SELECT, 1.5)
+    def _draw_status(self) -> None:
+        s = self.layout.status
+        self.overlay.rect(s.x, s.y, s.w, s.h, (0.09, 0.10, 0.11, 1.0))
+        self._draw_rows(self._status_text().rows)
+
+    def _edit_text(self) -> TextBox:
         r = self.layout.right_face
         what = (
             "the mean"
             if self.edit_component is None
             else f"PC{self.edit_component + 1} at +{EDIT_SHOW_SIGMA:g} sigma"
         )
-        self.overlay.text(
-            f"editing {what}: drag a marker (Shift: no mirror), Tab: next", r.x + 10, r.y + 8, SELECT
-        )
+        text = fit_text(f"editing {what}: drag a marker (Shift: no mirror), Tab: next", r.w - 20, self.measure)
+        return TextBox("edit", r, (text_row(self.measure, text, r.x + 10, r.y + 8, False, SELECT),))
+
+    def _draw_edit_hints(self) -> None:
+        pix = self.marker_pixels("right")
+        for x, y in pix:
+            self.overlay.frame(x - 5, y - 5, 10, 10, SELECT, 1.5)
+        self._draw_rows(self._edit_text().rows)
 
     def _draw_help(self) -> None:
         ov = self.overlay
-        w, h = self.size
-        bw, bh = 560, 34 + 22 * len(KEYS)
-        x0, y0 = (w - bw) / 2, max(10, (h - bh) / 2)
-        ov.rect(x0, y0, bw, bh, (0.05, 0.05, 0.06, 0.92))
-        ov.frame(x0, y0, bw, bh, DIM)
-        ov.text("keys", x0 + 14, y0 + 8, SELECT)
-        for i, (key, what) in enumerate(KEYS):
-            ov.text(key, x0 + 14, y0 + 32 + 22 * i, TEXT)
-            ov.text(what, x0 + 190, y0 + 32 + 22 * i, DIM)
+        box = help_layout(self.size[0], self.size[1], self.measure)
+        b = box.rect
+        ov.rect(b.x, b.y, b.w, b.h, (0.05, 0.05, 0.06, 0.92))
+        ov.frame(b.x, b.y, b.w, b.h, DIM)
+        self._draw_rows(box.rows)
 
     # ------------------------------------------------------------------ loop
     def frame(self, events: Iterable = (), dt: float | None = None) -> None:

@@ -19,16 +19,6 @@ def avatar(tmp_path_factory):
     return write_rig_character(tmp_path_factory.mktemp("avatar") / "avatar.glb")
 
 
-@pytest.fixture(scope="module")
-def egl():
-    from puppet.render.offscreen import RenderError, create_context
-
-    try:
-        create_context().release()
-    except RenderError as exc:
-        pytest.skip(str(exc))
-
-
 def _error(capsys, *argv: str) -> str:
     assert main(list(argv)) == 2
     err = capsys.readouterr().err.strip()

@@ -23,16 +23,6 @@ def run(*args, env=None, check=True):
     return proc
 
 
-@pytest.fixture(scope="module")
-def egl():
-    from puppet.render.offscreen import RenderError, create_context
-
-    try:
-        create_context().release()
-    except RenderError as exc:
-        pytest.skip(str(exc))
-
-
 def test_render_png_of_coefficients(egl, tmp_path):
     run("render", "-o", str(tmp_path / "mean.png"), "--coeffs", "0", "--size", "320x240")
     run("render", "-o", str(tmp_path / "open.png"), "--coeffs", "3", "--size", "320x240")

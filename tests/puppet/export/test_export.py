@@ -244,16 +244,6 @@ def test_glb_of_a_take_with_a_repeated_time_is_refused(model):
 
 
 # ---------------------------------------------------------------------------------------------------- video
-@pytest.fixture(scope="module")
-def egl():
-    from puppet.render.offscreen import RenderError, create_context
-
-    try:
-        create_context().release()
-    except RenderError as exc:
-        pytest.skip(str(exc))
-
-
 def test_mp4_has_the_take_frames_at_its_rate(egl, model, tmp_path):
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
     take = smooth_take(model, seconds=1.0, rate=30.0)

@@ -41,16 +41,6 @@ def fox(model) -> FaceModel:
     return make_rig_fox(model)
 
 
-@pytest.fixture(scope="module")
-def egl():
-    from puppet.render.offscreen import RenderError, create_context
-
-    try:
-        create_context().release()
-    except RenderError as exc:
-        pytest.skip(str(exc))
-
-
 def _points(face: FaceModel, c: np.ndarray | None = None) -> np.ndarray:
     if c is None:
         return face.mean.reshape(-1, 3)

@@ -153,3 +153,29 @@ def test_the_engine_owns_the_clock_whatever_the_display_rate(model, display_hz):
     else:  # a frame that falls right on a step's time runs it at the next frame, once the clock is past it
         assert set(per_frame) <= {0, 1, 2} and np.mean(per_frame) == pytest.approx(1.0, abs=0.05)
     assert end > t0
+
+
+def test_a_stall_skips_no_step_of_a_recording_but_does_of_a_display(model):
+    # the headless loop (a recording) makes every step after a 1 s stall; a display may skip them
+    now = [0.0]
+    stalled = [False]
+    eng = Engine(model, parse_mapping(MAP), rate=240)
+    frames = []
+
+    def sleep(dt):
+        now[0] += dt
+
+    def on_frame(t, _c, _used):
+        frames.append(t)
+        if len(frames) == 100 and not stalled[0]:
+            stalled[0] = True
+            now[0] += 1.0  # the process was descheduled for a second
+
+    eng.run(lambda: [], seconds=2.0, on_frame=on_frame, clock=lambda: now[0], sleep=sleep)
+    assert len(frames) == 480
+    np.testing.assert_allclose(np.diff(frames), 1 / 240)
+    assert eng.stats.late_frames > 200  # the caught-up steps are late, and counted
+    display = Engine(model, parse_mapping(MAP), rate=240)
+    display.advance([], 0.0)
+    skipped = display.advance([], 1.0)  # the default catch-up skips what is over MAX_CATCH_UP behind
+    assert len(skipped) < 240 * 0.3

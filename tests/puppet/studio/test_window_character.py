@@ -10,16 +10,6 @@ SIZE = (640, 360)
 
 
 @pytest.fixture(scope="module")
-def egl():
-    from puppet.render.offscreen import RenderError, create_context
-
-    try:
-        create_context().release()
-    except RenderError as exc:
-        pytest.skip(str(exc))
-
-
-@pytest.fixture(scope="module")
 def stage(tmp_path_factory):
     from puppet.face.character import write_rig_character
     from puppet.live.stage import open_stage
