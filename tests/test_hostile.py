@@ -365,6 +365,8 @@ def _outputs(tmp: Path) -> list[tuple[list, str]]:
             (["edit", take, "--trim", "0:1", "-o", t], name),
             (["convert", "synthetic_capture", t], name),
             (["retarget", "--target", "synthetic_capture", "-o", t], name),
+            (["render", "-o", t if t.endswith("/") or Path(t).is_dir() or t == os.devnull else t + ".png"], name),
+            (["perform", "--headless", "--device", "sim://sim_demo", "-o", t], name),
             (["calibrate", "serial://nosuchport", "--seconds", "0.1", "-o", t], name),
         ]
     return cases

@@ -67,7 +67,7 @@ def render_error(exc: Exception) -> UsageError:
 
 
 def add_stage_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--capture", metavar="FILE", help="capture to play (default: the embedded synthetic capture)")
+    p.add_argument("--capture", metavar="FILE", help="capture to play (default: the embedded real performance)")
     p.add_argument("--model", metavar="MODEL.npz", help="face model (default: fitted from the capture)")
     p.add_argument("--face", metavar="FACE.npz", help="the new face on the right (default: the shipped fox)")
     p.add_argument("--format", help="capture format when the extension does not say")

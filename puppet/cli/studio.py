@@ -107,7 +107,9 @@ def cmd_render(args: argparse.Namespace) -> int:
     from puppet.export.video import Interrupted
     from puppet.render.offscreen import IMAGE_FORMATS
 
-    out = Path(args.output)
+    from puppet.errors import check_output_path
+
+    out = check_output_path(args.output, "picture or video")  # said before the model is fitted
     if out.suffix.lower() not in (".mp4", *IMAGE_FORMATS):
         what = f"a {out.suffix} file" if out.suffix else "a file with no extension"
         raise UsageError(f"{out}: render cannot write {what}; write .png or .jpg (one frame) or .mp4 (a video)")
@@ -305,6 +307,8 @@ def cmd_perform(args: argparse.Namespace) -> int:
         args.window = False
         if args.seconds is None:
             args.seconds = 10.0
+        if args.device:
+            return _perform_headless_live(args)
         return cmd_render(args)
     import os
 
@@ -356,6 +360,46 @@ def cmd_perform(args: argparse.Namespace) -> int:
     return 0
 
 
+def _perform_headless_live(args: argparse.Namespace) -> int:
+    """``perform --headless --device``: the devices drive the face for ``--seconds`` (a crash-safe take in the
+    library, as ``record`` makes it), then that performance is rendered to the video, as ``export`` renders a
+    take. The video is the live performance, not the capture's playback."""
+    from pathlib import Path
+
+    from puppet.cli.common import refuse_keyboard
+    from puppet.cli.takes import cmd_export, cmd_record
+    from puppet.errors import check_output_path
+
+    out = check_output_path(args.output, "video")
+    if out.suffix.lower() != ".mp4":
+        raise UsageError(f"{out}: --headless --device renders a video: give -o FILE.mp4")
+    refuse_keyboard(args.device, "perform --headless")
+    if args.coeffs or args.frame is not None:
+        raise UsageError("--frame and --coeffs pose the playback; with --device the devices drive the face")
+    from puppet.takes.library import TakeLibrary
+
+    take = TakeLibrary(args.library).folder / f"{out.stem}.take"
+    n = 1
+    while take.exists():
+        n += 1
+        take = take.with_name(f"{out.stem}-{n}.take")
+    take.parent.mkdir(parents=True, exist_ok=True)
+    face = args.face
+    record = argparse.Namespace(
+        device=args.device, mapping=args.mapping, seconds=args.seconds, output=str(take), rate=args.rate,
+        slate=None, library=args.library, scene="1", shot="1", notes="perform --headless", model=args.model,
+        capture=args.capture, format=args.format, send=args.send,
+    )  # fmt: skip
+    rc = cmd_record(record)
+    if rc != 0 or not Path(take).exists():
+        return rc
+    export = argparse.Namespace(
+        take=str(take), to=str(out), model=args.model, capture=args.capture, format=args.format, face=face,
+        fps=args.fps, single=False, levels=args.levels, size=args.size, dialect=None,
+    )  # fmt: skip
+    return cmd_export(export)
+
+
 def _offer_recovery(library: str) -> None:
     """After a crash, say which takes were left unfinished, and recover them when the user agrees."""
     from puppet.takes.library import TakeLibrary
@@ -402,7 +446,7 @@ def add_commands(sub) -> None:
 
     f = sub.add_parser("perform", help="the studio window: play the capture, vary the components, edit a face")
     add_stage_args(f)
-    f.add_argument("--headless", action="store_true", help="no window: render the playback to -o FILE.mp4")
+    f.add_argument("--headless", action="store_true", help="no window: render to -o FILE.mp4 the playback, or with --device the live performance")
     f.add_argument("-o", "--output", metavar="FILE.mp4", help="with --headless, the video to write")
     f.add_argument("--seconds", type=float, help="stop after this long (headless default: 10)")
     f.add_argument("--fps", type=float, default=30.0, help="with --headless, the video's frame rate")

@@ -267,7 +267,10 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise UsageError(f"{args.take}: no such take")
     take = load_take(args.take)
     # the model it was recorded with
-    model = FaceModel.load(args.model, orthonormal=True) if args.model else open_stage().model
+    if args.model:
+        model = FaceModel.load(args.model, orthonormal=True)
+    else:
+        model = open_stage(getattr(args, "capture", None), capture_format=getattr(args, "format", None)).model
     right = None
     if args.face:
         from puppet.resources import resolve
@@ -379,7 +382,11 @@ def add_commands(sub) -> None:
     )
     ex.add_argument("take", metavar="TAKE", help="the recorded take to export")
     ex.add_argument("--to", required=True, metavar="FILE", help="output file: .csv, .trc, .c3d, .glb or .mp4")
-    ex.add_argument("--model", metavar="MODEL.npz", help="face model (default: the session's, from the capture)")
+    ex.add_argument("--model", metavar="MODEL.npz", help="face model (default: fitted from --capture)")
+    ex.add_argument(
+        "--capture", metavar="FILE", help="the capture the take's model was fitted from (default: the embedded one)"
+    )
+    ex.add_argument("--format", help="capture format when the extension does not say")
     ex.add_argument(
         "--face", metavar="FACE.npz",
         help="the new face beside it in a video (default: the fox); for .glb, a retargeted mesh face to export",

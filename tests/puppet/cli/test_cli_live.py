@@ -169,3 +169,31 @@ def test_the_keyboard_without_a_window_is_an_error_that_says_where_it_works(tmp_
         assert "keyboard" in proc.stderr and "window" in proc.stderr and "perform" in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "k.take").exists()
+
+
+def test_perform_headless_with_a_device_renders_the_live_performance(tmp_path):
+    # the device drives the video (a take recorded live, then rendered), not the capture's playback
+    import imageio_ffmpeg
+
+    def frames(path):
+        gen = imageio_ffmpeg.read_frames(str(path))
+        meta = next(gen)
+        w, h = meta["size"]
+        return np.stack([np.frombuffer(f, np.uint8).reshape(h, w, 3) for f in gen])
+
+    base = ["perform", "--headless", "--seconds", "1.5", "--size", "96x64", "--library", str(tmp_path / "takes")]
+    live = run(*base, "--device", f"sim://{SIM}", "-o", str(tmp_path / "live.mp4"))
+    assert "recording live" in live.stdout and "45 frames at 30 fps" in live.stdout, live.stdout
+    take = tmp_path / "takes" / "live.take"
+    assert take.is_file()
+    from puppet.takes.journal import load_take
+
+    t = load_take(take)
+    assert t.n_frames == 90 and np.ptp(t.coeffs[:, 0]) > 0.1  # the simulated fader moved PC1
+    run(*base, "-o", str(tmp_path / "playback.mp4"))
+    a, b = frames(tmp_path / "live.mp4"), frames(tmp_path / "playback.mp4")
+    assert len(a) == 45 and len(b) == 45
+    assert np.abs(a.astype(int) - b).mean() > 0.5  # not the playback
+    assert np.abs(np.diff(a.astype(int), axis=0)).mean() > 0.05  # the face moves
+    proc = run("perform", "--headless", "--device", "keyboard://", "-o", str(tmp_path / "k.mp4"), check=False)
+    assert proc.returncode == 2 and "keyboard" in proc.stderr and "Traceback" not in proc.stderr
