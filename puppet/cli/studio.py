@@ -104,10 +104,9 @@ def _playback(track: np.ndarray, rate: float, fps: float, seconds: float | None,
 def cmd_render(args: argparse.Namespace) -> int:
     """Render a PNG of one frame or coefficient vector, or an MP4 of the capture, with no window. A video
     stopped by Ctrl+C or SIGTERM is finished and said in one line; the exit status is 128 + the signal."""
+    from puppet.errors import check_output_path
     from puppet.export.video import Interrupted
     from puppet.render.offscreen import IMAGE_FORMATS
-
-    from puppet.errors import check_output_path
 
     out = check_output_path(args.output, "picture or video")  # said before the model is fitted
     if out.suffix.lower() not in (".mp4", *IMAGE_FORMATS):
@@ -446,7 +445,10 @@ def add_commands(sub) -> None:
 
     f = sub.add_parser("perform", help="the studio window: play the capture, vary the components, edit a face")
     add_stage_args(f)
-    f.add_argument("--headless", action="store_true", help="no window: render to -o FILE.mp4 the playback, or with --device the live performance")
+    f.add_argument(
+        "--headless", action="store_true",
+        help="no window: render to -o FILE.mp4 the playback, or with --device the live performance",
+    )  # fmt: skip
     f.add_argument("-o", "--output", metavar="FILE.mp4", help="with --headless, the video to write")
     f.add_argument("--seconds", type=float, help="stop after this long (headless default: 10)")
     f.add_argument("--fps", type=float, default=30.0, help="with --headless, the video's frame rate")

@@ -384,7 +384,7 @@ def add_commands(sub) -> None:
     ex.add_argument("--to", required=True, metavar="FILE", help="output file: .csv, .trc, .c3d, .glb or .mp4")
     ex.add_argument("--model", metavar="MODEL.npz", help="face model (default: fitted from --capture)")
     ex.add_argument(
-        "--capture", metavar="FILE", help="the capture the take's model was fitted from (default: the embedded one)"
+        "--capture", metavar="FILE", help="the capture the take's model was fitted from (default: the embedded)"
     )
     ex.add_argument("--format", help="capture format when the extension does not say")
     ex.add_argument(
