@@ -70,7 +70,7 @@ def test_the_message_carries_file_line_and_fix():
         (["analyze", "{tmp}/bytes.toml", "--format", "trc"], "bytes.toml:2: not a text file"),
         (["render", "-o", "{tmp}/x.gif"], "render cannot write a .gif file; write .png or .jpg"),
         (["analyze", "{tmp}/still.trc"], "nothing moves"),
-        (["analyze", "{tmp}/unseen.trc", "--keep-unseen"], "markers never seen in the capture: VIRT1"),
+        (["analyze", "{tmp}/unseen.trc", "--keep-unseen"], "1 marker(s) never seen in the capture: VIRT1"),
         (
             ["analyze", "{tmp}/unseen.trc", "--rigid", "NOPE"],
             "--rigid names markers the capture does not have: NOPE",
@@ -87,7 +87,10 @@ def test_the_message_carries_file_line_and_fix():
         ),
         (["record", "--device", "gamepad://7", "--seconds", "1"], "gamepad://7: no gamepad"),
         (["perform", "--headless", "-o", "{tmp}/x.mp4", "--face", "nosuch.npz"], "no such face file"),
-        (["analyze", "{tmp}/gaps.trc", "--no-fill"], "markers with gaps left unfilled (--no-fill): TEMPLE_L"),
+        (
+            ["analyze", "{tmp}/gaps.trc", "--no-fill"],
+            "1 marker(s) have gaps (frames where they are not seen) and --no-fill leaves them: TEMPLE_L",
+        ),
     ],
 )
 def test_the_cli_turns_every_error_into_one_line_and_exit_2(argv, says, tmp_path, capsys):

@@ -15,6 +15,7 @@ import numpy as np
 from puppet.capture.capture import Capture
 from puppet.capture.clean import CleanResult, clean
 from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout, layout_to_json
+from puppet.errors import name_list
 from puppet.face.model import FORMAT_VERSION, FaceModel, ModelError, file_hash
 
 AXES = "xyz"
@@ -102,16 +103,17 @@ def build_model(
     if rigid:
         unknown = [r for r in rigid if r not in capture.names]
         if unknown:
-            known = ", ".join(capture.names[:40]) + (", ..." if capture.n_markers > 40 else "")
             raise ValueError(
-                f"--rigid names markers the capture does not have: {', '.join(unknown)}; it has {known}"
+                f"--rigid names markers the capture does not have: {name_list(unknown)}; "
+                f"it has {name_list(capture.names, 12)}"
             )
     unseen = [capture.names[m] for m in np.flatnonzero(capture.missing.all(axis=0))]
     if unseen and len(unseen) == capture.n_markers:
         raise ValueError("no marker is seen in any frame: nothing to fit")
     if unseen and not drop_unseen:
         raise ValueError(
-            f"markers never seen in the capture: {', '.join(unseen)} (leave out --keep-unseen to drop them)"
+            f"{len(unseen)} marker(s) never seen in the capture: {name_list(unseen)} "
+            "(leave out --keep-unseen to drop them)"
         )
     if unseen:
         keep = [i for i in range(capture.n_markers) if capture.names[i] not in set(unseen)]
@@ -120,8 +122,12 @@ def build_model(
     cap = result.capture
     if cap.missing.any():
         bad = [cap.names[m] for m in np.flatnonzero(cap.missing.any(axis=0))]
-        why = "gaps left unfilled (--no-fill)" if not do_clean else "gaps cleaning could not fill"
-        raise ValueError(f"markers with {why}: {', '.join(bad)}")
+        if not do_clean:
+            raise ValueError(
+                f"{len(bad)} marker(s) have gaps (frames where they are not seen) and --no-fill leaves them: "
+                f"{name_list(bad)}; leave out --no-fill to fill them"
+            )
+        raise ValueError(f"{len(bad)} marker(s) have gaps cleaning could not fill: {name_list(bad)}")
     flat = cap.flat()
     # every value is finite here; the spread summed block by block, with no frame-sized temporaries
     spread = 0.0
