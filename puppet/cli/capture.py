@@ -231,9 +231,10 @@ def cmd_convert(args: argparse.Namespace) -> int:
     """Convert a capture between formats."""
     from puppet.capture.formats import read_capture, write_capture
     from puppet.errors import check_output_path
+    from puppet.resources import resolve
 
     check_output_path(args.output, "capture")
-    cap = read_capture(args.input, args.from_format)
+    cap = read_capture(resolve("capture", args.input), args.from_format)  # a shipped capture by name too
     warn_capture(cap)
     write_capture(cap, args.output, args.to_format)
     console().print(f"{args.input} -> {args.output}: {cap.n_frames} frames, {cap.n_markers} markers")
