@@ -84,9 +84,10 @@ class Capture:
             raise KeyError(f"no marker {name!r}; markers are {name_list(self.names, 12)}") from None
 
     def copy(self, **changes) -> Capture:
-        """A copy with its own frame array, optionally with fields replaced."""
+        """A copy with its own frame array, optionally with fields replaced (``frames`` given are used as they
+        are, the capture's own not copied)."""
         fields = dict(
-            frames=self.frames.copy(),
+            frames=changes.pop("frames") if "frames" in changes else self.frames.copy(),
             names=list(self.names),
             rate=self.rate,
             units=self.units,

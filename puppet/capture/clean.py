@@ -108,31 +108,82 @@ def _interpolate(frames: np.ndarray, m: int, gaps: list[tuple[int, int]]) -> Non
                 frames[idx, m, axis] = np.interp(idx, t, frames[t, m, axis])
 
 
+BLOCK_ROWS = 8192
+"""Frames a block: means and covariances are summed block by block, so no step holds a second copy of the
+frames (at 39 markers a block is 7.7 MB)."""
+
+
+def _masked_mean(X: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Each column's mean over its finite entries outside ``mask`` (0 for a column with none), by blocks."""
+    d = X.shape[1]
+    sums, counts = np.zeros(d), np.zeros(d)
+    for s in range(0, len(X), BLOCK_ROWS):
+        xb = X[s : s + BLOCK_ROWS]
+        seen = np.isfinite(xb) & ~mask[s : s + BLOCK_ROWS]
+        sums += np.where(seen, xb, 0.0).sum(axis=0)
+        counts += seen.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = sums / counts
+    return np.where(counts > 0, mean, 0.0)
+
+
+def _row_blocks(X: np.ndarray, rows: np.ndarray | None):
+    """``X`` block by block, only the ``rows`` (a bool mask) when given."""
+    for s in range(0, len(X), BLOCK_ROWS):
+        xb = X[s : s + BLOCK_ROWS]
+        yield xb if rows is None else xb[rows[s : s + BLOCK_ROWS]]
+
+
+def _covariance(X: np.ndarray, rows: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Mean, covariance (divided by n - 1) and count of ``X``'s rows (all, or the ``rows`` mask), in two passes
+    over blocks: the mean first, then the centred blocks' products, so no centred copy of ``X`` is made."""
+    n = len(X) if rows is None else int(rows.sum())
+    d = X.shape[1]
+    total = np.zeros(d)
+    for xb in _row_blocks(X, rows):
+        total += xb.sum(axis=0)
+    mu = total / max(n, 1)
+    cov = np.zeros((d, d))
+    for xb in _row_blocks(X, rows):
+        xc = xb - mu
+        cov += xc.T @ xc
+    cov /= max(n - 1, 1)
+    return mu, cov, n
+
+
 def _pca_impute(
-    flat: np.ndarray, mask: np.ndarray, rank: int | None = None, iters: int = 20, keep: float = 0.999
+    flat: np.ndarray,
+    mask: np.ndarray,
+    rank: int | None = None,
+    iters: int = 20,
+    keep: float = 0.999,
+    inplace: bool = False,
 ) -> np.ndarray:
     """Fill the True entries of ``mask`` in (N, D) ``flat`` from the observed values of the same frame, by PCA.
 
     The basis comes from the complete frames when there are enough of them, else from an EM loop over the
     partly filled matrix. Each frame's missing values are the conditional mean under probabilistic PCA
     (a ridge least-squares fit of the coefficients to the observed values, the prior being each component's
-    variance), which keeps a frame with few observed values from overshooting.
+    variance), which keeps a frame with few observed values from overshooting. The basis is the eigenvectors of
+    the (D, D) covariance, summed block by block; ``inplace`` fills ``flat`` itself (float64, C order) rather
+    than a copy.
     """
-    X = flat.copy()
-    col_mean = np.nanmean(np.where(mask, np.nan, X), axis=0)
-    col_mean = np.where(np.isfinite(col_mean), col_mean, 0.0)
-    X[mask] = np.take(col_mean, np.nonzero(mask)[1])
+    X = flat if inplace else flat.copy()
+    col_mean = _masked_mean(X, mask)
+    where = np.nonzero(mask)
+    X[where] = np.take(col_mean, where[1])
     n, d = X.shape
     max_rank = rank if rank is not None else max(1, min(20, n // 4, d // 3))
     complete = ~mask.any(axis=1)
     from_complete = complete.sum() >= max(3 * max_rank, 20)
     rows = np.flatnonzero(mask.any(axis=1))
-    prev = X[mask].copy()
+    prev = X[where]
     for _ in range(1 if from_complete else iters):
-        fit_rows = X[complete] if from_complete else X
-        mu = fit_rows.mean(axis=0)
-        _, sv, vt = np.linalg.svd(fit_rows - mu, full_matrices=False)
-        var = sv**2 / max(len(fit_rows) - 1, 1)
+        mu, cov, count = _covariance(X, complete if from_complete else None)
+        w, v = np.linalg.eigh(cov)
+        # the squared singular values of the centred rows over n - 1, as many as an SVD gives
+        keep_n = min(count, d)
+        var, vt = np.clip(w[::-1][:keep_n], 0.0, None), v[:, ::-1].T[:keep_n]
         ratio = np.cumsum(var) / max(var.sum(), 1e-300)
         r = int(min(max_rank, np.searchsorted(ratio, keep) + 1, len(var)))
         noise = max(float(var[r:].mean()) if len(var) > r else 0.0, 1e-6 * float(var[0]), 1e-12)
@@ -144,10 +195,10 @@ def _pca_impute(
             A = Eo @ Eo.T + np.diag(prior)
             c = np.linalg.solve(A, Eo @ (X[i, obs] - mu[obs]))
             X[i, ~obs] = mu[~obs] + c @ E[:, ~obs]
-        cur = X[mask]
+        cur = X[where]
         if np.max(np.abs(cur - prev)) < 1e-6 * (1.0 + np.max(np.abs(cur))):
             break
-        prev = cur.copy()
+        prev = cur
     return X
 
 
@@ -161,13 +212,21 @@ def fill_gaps(
     lack too many markers for PCA. Other gaps, and gaps at the start or end of the take, are imputed by PCA from
     the other markers. A marker missing in every frame cannot be filled and stays NaN (``unfilled``).
     """
+    return _fill_gaps(capture, max_interp_gap, pca_rank, inplace=False)
+
+
+def _fill_gaps(
+    capture: Capture, max_interp_gap: int | None, pca_rank: int | None, inplace: bool
+) -> tuple[Capture, FillReport]:
+    """:func:`fill_gaps`, filling ``capture.frames`` itself with ``inplace`` (a capture of the caller's own, that
+    nothing else holds): the result then shares its frames."""
     if max_interp_gap is None:
         max_interp_gap = interp_gap_frames(capture.rate)
-    frames = capture.frames.copy()
+    frames = capture.frames if inplace and capture.frames.flags.c_contiguous else capture.frames.copy()
     missing = capture.missing
     report = FillReport(n_frames=capture.n_frames, n_markers=capture.n_markers)
     if not missing.any():
-        return capture.copy(), report
+        return capture.copy(frames=frames), report
     n = capture.n_frames
     runs = find_gaps(missing)
     never = missing.all(axis=0)
@@ -192,10 +251,12 @@ def fill_gaps(
             long_mask[start : start + length, m] = True
     if long_mask.any():
         usable = ~never
-        sub = frames[:, usable].reshape(n, -1)
         mask = np.repeat(long_mask[:, usable], 3, axis=1)
-        sub = _pca_impute(sub, mask, pca_rank)
-        frames[:, usable] = sub.reshape(n, -1, 3)
+        if usable.all():  # the usual case: imputed in place, no copy of the frames
+            _pca_impute(frames.reshape(n, -1), mask, pca_rank, inplace=True)
+        else:
+            sub = _pca_impute(frames[:, usable].reshape(n, -1), mask, pca_rank, inplace=True)
+            frames[:, usable] = sub.reshape(n, -1, 3)
     for m, start, length in runs:
         report.gaps.append(Gap(capture.names[m], start, length, methods[(m, start)]))
     out = capture.copy(frames=frames)
@@ -266,27 +327,57 @@ def stabilise(
     none are named; missing markers are left out of each frame's fit. The reference is the mean of the aligned
     rigid markers, refined over ``iters`` rounds. Returns the stabilised capture and each frame's (R, t).
     """
+    return _stabilise(capture, rigid, iters, inplace=False)
+
+
+def _stabilise(
+    capture: Capture, rigid: Sequence[str] | None, iters: int = 3, inplace: bool = False
+) -> tuple[Capture, np.ndarray, np.ndarray]:
+    """:func:`stabilise`, moving ``capture.frames`` themselves with ``inplace`` (a capture of the caller's own):
+    the result then shares its frames."""
     frames = capture.frames
     idx = rigid_indices(capture.names, rigid) or list(range(capture.n_markers))
-    P = frames[:, idx]
-    valid = np.isfinite(P).all(axis=2)
+    n, B = len(frames), BLOCK_ROWS
+
+    def rigid_block(s: int) -> tuple[np.ndarray, np.ndarray]:
+        """The rigid markers of frames s..s+B, missing ones at 0, and their weights (0 where missing)."""
+        P = frames[s : s + B, idx]
+        ok = np.isfinite(P).all(axis=2)
+        return np.where(ok[..., None], P, 0.0), ok.astype(np.float64)
+
+    # the per-frame fits block by block, so that only (N, 3, 3) rotations are frame-sized (every marker is rigid
+    # when none is named: a whole copy of the frames otherwise)
+    valid = np.concatenate([np.isfinite(frames[s : s + B, idx]).all(axis=2) for s in range(0, n, B)])
     if (valid.sum(axis=1) < 3).any():
         bad = int(np.flatnonzero(valid.sum(axis=1) < 3)[0])
         raise ValueError(
             f"frame {bad} has fewer than 3 of the rigid markers needed to stabilise the head; fill gaps first "
             "or name other rigid markers"
         )
-    P0 = np.where(valid[..., None], P, 0.0)
-    w = valid.astype(np.float64)
-    ref = np.nanmean(np.where(valid[..., None], P, np.nan), axis=0)
+    seen = valid.sum(axis=0)
+    total = np.zeros((len(idx), 3))
+    for s in range(0, n, B):
+        total += rigid_block(s)[0].sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ref = total / seen[:, None]  # the mean of each rigid marker where seen
+    R, t = np.empty((n, 3, 3)), np.empty((n, 3))
     for _ in range(iters):
-        R, t = kabsch(P0, np.broadcast_to(ref, P0.shape), w)
-        aligned = np.einsum("nij,nmj->nmi", R, P0) + t[:, None, :]
-        new_ref = (aligned * w[..., None]).sum(axis=0) / np.maximum(w.sum(axis=0), 1)[:, None]
+        acc = np.zeros((len(idx), 3))
+        for s in range(0, n, B):
+            P0, w = rigid_block(s)
+            R[s : s + B], t[s : s + B] = kabsch(P0, np.broadcast_to(ref, P0.shape), w)
+            aligned = np.einsum("nij,nmj->nmi", R[s : s + B], P0) + t[s : s + B, None, :]
+            acc += (aligned * w[..., None]).sum(axis=0)
+        new_ref = acc / np.maximum(seen, 1)[:, None]
         if np.allclose(new_ref, ref, atol=1e-9):
             break
         ref = new_ref
-    out = np.einsum("nij,nmj->nmi", R, frames) + t[:, None, :]
+    # every frame moved block by block: the only frame-sized array is the result (the input itself with inplace)
+    out = frames if inplace else np.empty_like(frames)
+    for s in range(0, n, B):
+        block = np.einsum("nij,nmj->nmi", R[s : s + B], frames[s : s + B])
+        block += t[s : s + B, None, :]
+        out[s : s + B] = block
     result = capture.copy(frames=out)
     result.meta["stabilised_on"] = [capture.names[i] for i in idx]
     return result, R, t
@@ -324,15 +415,19 @@ def clean(
             for g in report.gaps:
                 if g.method == "pca":
                     pca_mask[g.start : g.start + g.length, capture.index(g.marker)] = True
-            frames = work.frames.copy()
+            # pass 1's frames are this function's own: masked, aligned and refilled in place, so the cleaning
+            # holds one copy of the frames besides the caller's
+            frames = work.frames
+            idx = rigid_indices(capture.names, rigid) or list(range(capture.n_markers))
+            # frames with too few rigid markers left keep their imputed values for the alignment
+            few = (~work.missing[:, idx] & ~pca_mask[:, idx]).sum(axis=1) < 3
+            pca_mask[few] = False
             frames[pca_mask] = np.nan
             partly = capture.copy(frames=frames)
-            idx = rigid_indices(capture.names, rigid) or list(range(capture.n_markers))
-            few = np.isfinite(frames[:, idx]).all(axis=2).sum(axis=1) < 3
-            if few.any():
-                partly.frames[few] = work.frames[few]
-            stab, R, t = stabilise(partly, rigid)
-            refilled, _ = fill_gaps(stab, max_interp_gap=0)
+            del work, frames
+            stab, R, t = _stabilise(partly, rigid, inplace=True)
+            del partly
+            refilled, _ = _fill_gaps(stab, max_interp_gap=0, pca_rank=None, inplace=True)
             work = refilled
             stabilise_head = False
             stabilised_on = stab.meta["stabilised_on"]

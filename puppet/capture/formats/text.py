@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from puppet.capture.capture import Capture, CaptureError
-from puppet.errors import read_user_text
+from puppet.errors import check_user_file, read_user_text
 
 # Layout, every header optional and allowed anywhere (missing values are written ``nan``):
 #
@@ -28,9 +28,82 @@ DEFAULT_RATE = 15.0
 """Frames per second assumed when a file does not say (the paper's capture rate)."""
 
 
+CHUNK_CHARS = 1 << 22
+"""Characters :func:`iter_lines` reads at a time (4 Mi: a few thousand frames of 39 markers)."""
+
+_BREAKS = frozenset("\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029")
+"""The characters ``str.splitlines`` ends a line at."""
+
+
 def read_text(path: str | Path) -> str:
     """The whole text of a capture file (UTF-8, any byte order mark dropped); CaptureError naming it if absent."""
     return read_user_text(path, "capture", lambda msg, line: CaptureError(path, msg, line), missing="no such file")
+
+
+def iter_lines(path: str | Path, chunk_chars: int = CHUNK_CHARS) -> Iterator[str]:
+    """The lines of a capture file, exactly ``read_text(path).splitlines()``, read ``chunk_chars`` at a time so
+    that a large file is never held whole; the same CaptureErrors as :func:`read_text` (missing, a directory,
+    not a regular file, unreadable, not UTF-8 with the line of the first bad byte)."""
+
+    def error(msg: str, line: int | None) -> CaptureError:
+        return CaptureError(path, msg, line)
+
+    check_user_file(path, "capture", error=error, missing="no such file")
+    chunk_chars = max(1, int(chunk_chars))
+    try:
+        fh = open(path, encoding="utf-8-sig", newline="")  # noqa: SIM115 - closed below, the generator may stop
+    except OSError as exc:
+        raise error(f"cannot read: {exc.strerror or exc}", None) from None
+    with fh:
+        carry = ""
+        while True:
+            try:
+                chunk = fh.read(chunk_chars)
+            except UnicodeDecodeError:
+                read_text(path)  # raises the error naming the line of the first bad byte
+                raise error("not a text file (invalid UTF-8)", None) from None
+            except OSError as exc:
+                raise error(f"cannot read: {exc.strerror or exc}", None) from None
+            if not chunk:
+                break
+            if carry:
+                chunk = carry + chunk
+            lines = chunk.splitlines()
+            last = chunk[-1]
+            if last not in _BREAKS:
+                carry = lines.pop()  # a line cut by the chunk: it goes on in the next one
+            elif last == "\r":
+                carry = lines.pop() + "\r"  # a CR that may be the first half of a CRLF
+            else:
+                carry = ""
+            yield from lines
+        if carry:
+            yield from carry.splitlines()
+
+
+class RowBuffer:
+    """Rows of ``width`` floats appended one at a time into one preallocated float64 array, so that a reader
+    never holds its frames as Python lists. ``capacity`` is a guess: untouched rows cost address space, not
+    memory, and the array grows in place when the guess was short; :meth:`array` trims it in place."""
+
+    def __init__(self, width: int, capacity: int) -> None:
+        self.width = int(width)
+        self.n = 0
+        self._data = np.empty((max(int(capacity), 1), self.width), dtype=np.float64)
+
+    def append(self, values: Sequence[float]) -> None:
+        if self.n == len(self._data):
+            self._data.resize((len(self._data) * 3 // 2 + 64, self.width), refcheck=False)
+        self._data[self.n] = values
+        self.n += 1
+
+    def array(self) -> np.ndarray:
+        """The (n, width) rows appended; the buffer is handed over (append no more)."""
+        data = self._data
+        self._data = np.empty((0, self.width))
+        if len(data) != self.n:
+            data.resize((self.n, self.width), refcheck=False)  # realloc shrinks in place: no copy
+        return data
 
 
 def parse_floats(tokens: Sequence[str], path: str | Path, line: int, first_column: int = 1) -> list[float]:
@@ -110,17 +183,17 @@ def _header_float(path: str | Path, key: str, value: str, line: int) -> float:
         raise CaptureError(path, f"{key} is not a number: {value!r}", line) from None
 
 
-def read(path: str | Path) -> Capture:
-    """Read a plain text capture (one frame a line, 3M numbers) into a Capture."""
-    text = read_text(path)
+def read(path: str | Path, chunk_chars: int = CHUNK_CHARS) -> Capture:
+    """Read a plain text capture (one frame a line, 3M numbers) into a Capture, ``chunk_chars`` characters of
+    the file at a time and each frame straight into the frame array."""
     names: list[str] | None = None
     names_line = 0
     rate: float | None = None
     units = "mm"
     start_time = 0.0
     width: int | None = None
-    rows: list[list[float]] = []
-    for lineno, raw in enumerate(text.splitlines(), start=1):
+    rows: RowBuffer | None = None
+    for lineno, raw in enumerate(iter_lines(path, chunk_chars), start=1):
         line = raw.strip()
         if not line:
             continue
@@ -135,7 +208,7 @@ def read(path: str | Path) -> Capture:
                 names_line = lineno
                 if not names:
                     raise CaptureError(path, "empty names header", lineno)
-                if rows and width != 3 * len(names):
+                if rows is not None and width != 3 * len(names):
                     raise CaptureError(path, f"{len(names)} names for frames of {width} numbers", lineno)
             elif key == "rate":
                 rate = _header_float(path, "rate", value, lineno)
@@ -154,10 +227,16 @@ def read(path: str | Path) -> Capture:
         if len(tokens) != width:
             why = f" ({len(names)} markers named on line {names_line})" if names is not None else ""
             raise CaptureError(path, f"expected {width} numbers{why}, got {len(tokens)}", lineno)
-        rows.append(parse_floats(tokens, path, lineno))
-    if not rows or width is None:
+        values = parse_floats(tokens, path, lineno)
+        if rows is None:
+            # room for the file size over this line's length, at most what the file can hold (a frame line
+            # has at least 2 x width - 1 characters); untouched room costs no memory
+            size = Path(path).stat().st_size
+            rows = RowBuffer(width, min(int(size / (len(raw) + 1) * 1.05) + 16, size // (2 * width) + 1))
+        rows.append(values)
+    if rows is None or width is None:
         raise CaptureError(path, "no frames")
-    frames = np.array(rows, dtype=np.float64).reshape(len(rows), width // 3, 3)
+    frames = rows.array().reshape(rows.n, width // 3, 3)
     meta: dict = {}
     if names is None:
         names = [f"M{i + 1}" for i in range(width // 3)]
