@@ -53,9 +53,17 @@ def model_figure(model: FaceModel, n_components: int = 4):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from puppet.capture.landmarks import face_rotation
+    from puppet.face.fit import layout_for
+
     n = min(n_components, model.k)
-    mean = model.mean.reshape(-1, 3)
     names = model.names
+    # a landmark capture (MediaPipe, OpenFace: y down, z away from the camera) is drawn upright, in the layout's
+    # frame, as its reading is worded; a capture of the default layout is already in it (the identity)
+    rot = face_rotation(layout_for(names), names, model.mean)
+    mean = model.mean.reshape(-1, 3) @ rot.T
+    if not np.allclose(rot, np.eye(3)):
+        mean = mean - np.nanmean(mean, axis=0)  # the midline at x = 0, where the side view cuts the links
     links = [
         (names.index(a), names.index(b)) for a, b in model.metadata.get("links", []) if a in names and b in names
     ]
@@ -70,7 +78,7 @@ def model_figure(model: FaceModel, n_components: int = 4):
     except Exception:  # noqa: BLE001 - a picture without words is still a picture
         readings = {}
     for i in range(n):
-        disp = (model.components[i] * model.stddev[i]).reshape(-1, 3)
+        disp = (model.components[i] * model.stddev[i]).reshape(-1, 3) @ rot.T
         height = float(np.ptp(mean[:, 1])) or 1.0
         gain = 0.15 * height / max(float(np.abs(disp).max()), 1e-12)
         disp = disp * gain

@@ -173,3 +173,28 @@ def test_real_speech_reads_pc1_as_the_mouth_opening(tmp_path, capsys, path):
     r = np.corrcoef(_pc1(tmp_path / "s.csv"), opening)[0, 1]
     assert r >= 0.8, f"PC1 follows the lip opening with r = {r:.3f}"
     assert len(lines) < 40
+
+
+def test_a_mediapipe_model_is_drawn_upright(tmp_path):
+    # the capture is in image axes (y down): the plot turns it into the layout's frame, chin below the nose
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+    from matplotlib.quiver import Quiver
+
+    from puppet.face.fit import build_model
+    from puppet.face.plot import model_figure
+
+    path = tmp_path / "talk_mp468.csv"
+    _mediapipe_csv(path)
+    model, _ = build_model(read_capture(path))
+    fig = model_figure(model, 2)
+    try:
+        front = next(a for a in fig.axes if any(isinstance(c, Quiver) for c in a.collections) and
+                     "front" in a.get_xlabel())  # fmt: skip
+        q = next(c for c in front.collections if isinstance(c, Quiver))
+        xy = np.asarray(q.get_offsets())
+        chin, nose = model.names.index("L152"), model.names.index("L4")
+        assert xy[chin, 1] < xy[nose, 1]  # up is up
+        assert q.V[chin] < 0  # and PC1 opens the jaw: the chin's arrow points down
+    finally:
+        plt.close(fig)
