@@ -1,4 +1,4 @@
-"""The MIDI backend: input ports through mido on python-rtmidi, with the MIDI API (JACK, ALSA, CoreMIDI, WinMM)
+"""The MIDI backend: input ports read through python-rtmidi, with the MIDI API (JACK, ALSA, CoreMIDI, WinMM)
 selectable, bytes parsed by :mod:`devices.midi_parse` and controls named by a profile.
 
 Specs: ``midi://NAME?api=jack|alsa|coremidi|winmm&channel=N&profile=ID`` opens the input port NAME names (an
@@ -10,32 +10,51 @@ the ``MIDO_BACKEND`` environment variable names (``mido.backends.rtmidi/UNIX_JAC
 the first compiled API that starts here and has the port (unlike rtmidi itself, an API that fails to start,
 such as ALSA without ``/dev/snd``, is skipped).
 
-Events are stamped with the injected clock when rtmidi's callback delivers them. rtmidi says nothing when a
-port goes away, so while idle the reader checks the port list every :attr:`MidiInput.poll_interval` seconds;
-a vanished port is a disconnect, and the base class reconnects when a port of that name comes back.
+Reading: no Python runs in the MIDI API's thread. rtmidi, given no callback, keeps what comes in its own C++
+queue (:data:`QUEUE_SIZE` messages), filled by JACK's process callback (or ALSA's, CoreMIDI's input thread);
+the device's one reader thread drains it, parses, and sleeps :data:`READ_SLEEP_S` when it is empty. A busy
+interpreter (the engine, a render) therefore only delays the reader, and JACK's thread is never late waiting
+for the GIL (it was, through mido's callback, and lost messages). Each event is stamped with its message's
+arrival, rebuilt from rtmidi's delta times by :class:`~devices.midi_parse.ArrivalClock`, not with the moment
+the reader got to it (that may be a GIL switch interval later).
+
+Going away: rtmidi says nothing when a port goes away, so while idle the reader checks the port list every
+:attr:`MidiInput.poll_interval` seconds; a vanished port is a disconnect, and the base class reconnects when a
+port of that name comes back (a port removed and recreated within one interval is not noticed: rtmidi does not
+show connections). A JACK server that stops is invisible to its clients (they go on listing the old ports), so
+the reader also checks the server as libjack itself does before it opens a client: a connection to the
+server's request socket, whose identity tells a restarted server from the old one. A stopped server is a
+disconnect; the reconnection waits, opening no client, until a server runs again. The rtmidi clients of a
+server that stopped are abandoned (:func:`abandon`), never closed: once any new client opens in the process,
+libjack frees the old ones and closing one crashes the process (seen with jackd 1.9.21). A JACK whose socket
+is not where JACK2 puts it (PipeWire's) is not watched: its stops go unnoticed, as before.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
-import queue
 import re
+import socket
+import stat
+import sys
 import time
 from collections.abc import Iterable
+from dataclasses import dataclass
 from urllib.parse import quote
 
-import mido
 import rtmidi
 
 from devices.base import Device, DeviceDisconnected, DeviceError, DeviceInfo, DeviceSpec, match_name
 from devices.events import Clock, ControlEvent, EventQueue
 
-from .midi_parse import MidiParser
+from .midi_parse import ArrivalClock, MidiParser
 from .midi_profiles import MidiProfile, find_profile, load_profile
 
 MIDO_BACKEND = "mido.backends.rtmidi"
-"""The mido backend facepuppet reads MIDI through."""
+"""The mido backend that ``MIDO_BACKEND`` must name (facepuppet reads input through python-rtmidi itself, as
+mido's rtmidi backend does; ``facepuppet --send midi://`` writes through mido)."""
 
 APIS: dict[str, str] = {
     "alsa": "LINUX_ALSA",
@@ -57,8 +76,15 @@ VIRTUAL_PREFIX = "virtual:"
 VIRTUAL_CLIENT = "facepuppet"
 PROBE_RETRY_S = 5.0
 """An API that failed to start is not tried again for this long (each try may print the library's noise)."""
+QUEUE_SIZE = 65536
+"""Messages rtmidi's queue holds for the reader (a minute of a saturated 31.25 kbaud DIN cable)."""
+READ_SLEEP_S = 0.0005
+"""How long the reader sleeps when rtmidi's queue is empty."""
+READ_BATCH = 4096
+"""At most this many messages are parsed before their events are handed on."""
+INPUT_CLIENT, INPUT_PORT = "facepuppet-in", "in"
+"""The client and port names of the input that reads a named port."""
 
-_WAKE = object()
 _ALSA_ADDRESS = re.compile(r"\s+\d+:\d+$")
 
 
@@ -116,6 +142,81 @@ def _quiet_native():
         os.close(saved)
 
 
+# ---- the JACK server ---------------------------------------------------------------------------------------
+def jack_socket(server: str | None = None) -> str | None:
+    """Where JACK2 puts the request socket of ``server`` (else ``JACK_DEFAULT_SERVER``, else ``default``), as
+    libjack builds it: ``/dev/shm/jack_<server>_<uid>_0`` (``/tmp`` on macOS); None on Windows."""
+    if os.name != "posix":
+        return None
+    name = server or os.environ.get("JACK_DEFAULT_SERVER") or "default"
+    name = name.replace("/", "_").replace("\\", "_")
+    folder = "/tmp" if sys.platform == "darwin" else "/dev/shm"
+    return f"{folder}/jack_{name}_{os.geteuid()}_0"
+
+
+def jack_server_id(path: str | None) -> tuple[int, int] | None:
+    """The identity of the JACK server listening on the socket ``path`` (the socket's device and inode: a
+    server that starts binds a new one), or None when none listens there. A connection that is opened and
+    closed, as libjack's own server check does: the server says nothing and takes some microseconds."""
+    if path is None:
+        return None
+    try:
+        info = os.stat(path)
+    except OSError:
+        return None
+    if not stat.S_ISSOCK(info.st_mode):
+        return None
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    sock.settimeout(1.0)
+    try:
+        sock.connect(path)
+    except (ConnectionRefusedError, FileNotFoundError):  # killed (the socket file stays) or stopped
+        return None
+    except OSError:  # a full backlog, a timeout: a server is there
+        pass
+    finally:
+        sock.close()
+    return (info.st_dev, info.st_ino)
+
+
+@dataclass(frozen=True)
+class JackServer:
+    """The JACK server that clients were opened on: its socket and that socket's identity."""
+
+    path: str
+    ident: tuple[int, int]
+
+    def running(self) -> bool:
+        """Whether this same server still runs (False once it stopped, or another started under its name)."""
+        return jack_server_id(self.path) == self.ident
+
+
+_ABANDONED: list = []
+
+
+def abandon(client: object) -> None:
+    """Keep an rtmidi client of a JACK server that stopped, untouched, for the rest of the process.
+
+    Closing it is not safe: when any client of this process opens after the server stopped, libjack frees the
+    old clients, and rtmidi's close (or its destructor, when Python frees the object, at exit too) then uses
+    freed memory. So the client is given a reference that is never dropped. What it holds (its queue, two
+    megabytes for a reader) is lost once per server stop."""
+    _ABANDONED.append(client)
+    with contextlib.suppress(AttributeError):  # not CPython: the list alone holds it
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(client))
+
+
+def _release(client: object, server: JackServer | None) -> None:
+    """Close an rtmidi client, or abandon it when the JACK server it belongs to has stopped."""
+    if server is not None and not server.running():
+        abandon(client)
+        return
+    with contextlib.suppress(Exception):  # closing must not raise
+        client.close_port()
+    with contextlib.suppress(Exception):
+        client.delete()
+
+
 def _new_probe(api: str) -> rtmidi.MidiIn:
     try:
         with _quiet_native():
@@ -129,11 +230,21 @@ def _spec_name(port: str) -> str:
 
 
 # ---- the device --------------------------------------------------------------------------------------------
+def _new_input(api: str, client_name: str) -> rtmidi.MidiIn:
+    """An rtmidi input client in queue mode (no callback: rtmidi queues, the reader drains), ignoring SysEx,
+    MIDI clock and active sensing (the parser skips them anyway)."""
+    with _quiet_native():
+        client = rtmidi.MidiIn(getattr(rtmidi, f"API_{APIS[api]}"), name=client_name, queue_size_limit=QUEUE_SIZE)
+    client.ignore_types(sysex=True, timing=True, active_sense=True)
+    return client
+
+
 class MidiInput(Device):
     """A MIDI input port (or a virtual one) as a facepuppet device; see the module's docstring for the spec."""
 
     scheme = "midi"
-    poll_interval = 0.5
+    poll_interval = 0.1
+    """Seconds without a message after which the reader checks that the port, and a JACK server, are there."""
 
     def __init__(self, spec: DeviceSpec, events: EventQueue, clock: Clock = time.monotonic):
         super().__init__(spec, events, clock)
@@ -156,28 +267,52 @@ class MidiInput(Device):
         self.profile: MidiProfile | None = self._fixed_profile
         self.api: str | None = None
         self.port_name: str | None = None
-        self._port = None
+        self._port: rtmidi.MidiIn | None = None
+        self._port_server: JackServer | None = None
         self._parser = MidiParser(self._fixed_profile, self.channel)
-        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._stamps = ArrivalClock()
         self._probes: dict[str, rtmidi.MidiIn] = {}
+        self._probe_server: dict[str, JackServer | None] = {}
         self._probe_born: dict[str, float] = {}
-        self._probe_failed: dict[str, tuple[float, str]] = {}  # api -> (when, why)
+        self._probe_failed: dict[str, tuple[float, str, JackServer | None]] = {}  # api -> (when, why, server)
+        self._jack_seen: set[str] = set()  # JACK server sockets seen: one missing now means its server is down
         self._next_poll = 0.0
+
+    # ---- the JACK server ---------------------------------------------------------------------------------
+    def _server_for(self, api: str) -> JackServer | None:
+        """The JACK server a client opened now would belong to (None for another API, or a JACK that cannot be
+        watched); DeviceError when a server that was seen is not running (a client would only fail, noisily)."""
+        if api != "jack":
+            return None
+        path = jack_socket()
+        ident = jack_server_id(path)
+        if ident is None:
+            if path in self._jack_seen:
+                raise DeviceError("the JACK server is not running")
+            return None
+        self._jack_seen.add(path)
+        return JackServer(path, ident)
 
     # ---- ports -------------------------------------------------------------------------------------------
     def _probe(self, api: str) -> rtmidi.MidiIn:
+        server = self._server_for(api)
         probe = self._probes.get(api)
-        if probe is None:
-            failed = self._probe_failed.get(api)
-            if failed is not None and time.monotonic() - failed[0] < PROBE_RETRY_S:
-                raise DeviceError(failed[1])
-            try:
-                probe = self._probes[api] = _new_probe(api)
-            except DeviceError as exc:
-                self._probe_failed[api] = (time.monotonic(), str(exc))
-                raise
-            self._probe_failed.pop(api, None)
-            self._probe_born[api] = time.monotonic()
+        if probe is not None:
+            born = self._probe_server.get(api)
+            if born is None or born == server:
+                return probe
+            self._drop_probe(api)  # a client of a server that stopped: abandoned
+        failed = self._probe_failed.get(api)
+        if failed is not None and time.monotonic() - failed[0] < PROBE_RETRY_S and failed[2] == server:
+            raise DeviceError(failed[1])
+        try:
+            probe = self._probes[api] = _new_probe(api)
+        except DeviceError as exc:
+            self._probe_failed[api] = (time.monotonic(), str(exc), server)
+            raise
+        self._probe_failed.pop(api, None)
+        self._probe_server[api] = server
+        self._probe_born[api] = time.monotonic()
         return probe
 
     def _port_names(self, api: str) -> list[str]:
@@ -191,9 +326,9 @@ class MidiInput(Device):
 
     def _drop_probe(self, api: str) -> None:
         probe = self._probes.pop(api, None)
+        server = self._probe_server.pop(api, None)
         if probe is not None:
-            with contextlib.suppress(Exception):  # closing must not raise
-                probe.delete()
+            _release(probe, server)
 
     def _candidate_apis(self) -> list[str]:
         if self.requested_api:
@@ -221,9 +356,11 @@ class MidiInput(Device):
             if any(self.query.lower() in n.lower() for n in names):
                 return api, match_name(self.query, names, "MIDI input port")  # several: a DeviceError listing them
             listed += [f"{n!r} ({api})" for n in names]
-        # a client of a JACK server that restarted keeps listing the old ports: start afresh now and then
+        # a client of a JACK server that restarted keeps listing the old ports: where the server is not watched,
+        # start afresh now and then
         for api in list(self._probes):
-            if time.monotonic() - self._probe_born.get(api, 0.0) > PROBE_RETRY_S:
+            unwatched = self._probe_server.get(api) is None
+            if unwatched and time.monotonic() - self._probe_born.get(api, 0.0) > PROBE_RETRY_S:
                 self._drop_probe(api)
         if not listed and problems:
             raise DeviceError(f"{self.spec.text}: " + "; ".join(problems))
@@ -231,34 +368,53 @@ class MidiInput(Device):
         more = f" ({'; '.join(problems)})" if problems else ""
         raise DeviceError(f"no MIDI input port matches {self.query!r}; available: {avail}{more}")
 
-    def _open_virtual(self) -> tuple[str, object]:
-        apis = self._candidate_apis()
+    def _open_virtual(self) -> tuple[str, rtmidi.MidiIn, JackServer | None]:
         problems = []
-        for api in apis:
+        for api in self._candidate_apis():
             if api == "winmm":
                 problems.append("WinMM has no virtual ports")
                 continue
             try:
-                port = mido.Backend(MIDO_BACKEND, api=APIS[api]).open_input(
-                    self.query, virtual=True, client_name=VIRTUAL_CLIENT, callback=self._on_message
-                )
-            except Exception as exc:  # noqa: BLE001 - rtmidi's errors are not one class
+                server = self._server_for(api)
+                client = _new_input(api, VIRTUAL_CLIENT)
+            except Exception as exc:  # noqa: BLE001 - DeviceError, rtmidi's errors (not one class)
                 problems.append(f"{API_LABELS[api]}: {exc}")
                 continue
-            return api, port
+            try:
+                client.open_virtual_port(self.query)
+            except Exception as exc:  # noqa: BLE001
+                _release(client, server)
+                problems.append(f"{API_LABELS[api]}: {exc}")
+                continue
+            return api, client, server
         raise DeviceError(f"{self.spec.text}: could not open a virtual MIDI input: {'; '.join(problems)}")
+
+    def _open_named(self, api: str, name: str) -> tuple[rtmidi.MidiIn, JackServer | None]:
+        server = self._server_for(api)
+        try:
+            client = _new_input(api, INPUT_CLIENT)
+        except Exception as exc:  # noqa: BLE001 - rtmidi.SystemError, ...
+            raise DeviceError(f"could not open MIDI input {name!r} ({API_LABELS[api]}): {exc}") from None
+        try:
+            names = list(client.get_ports())
+            if name not in names:
+                raise DeviceError(f"MIDI port {name!r} went away")
+            client.open_port(names.index(name), INPUT_PORT)
+        except Exception as exc:  # noqa: BLE001
+            _release(client, server)
+            if isinstance(exc, DeviceError):
+                raise
+            raise DeviceError(f"could not open MIDI input {name!r} ({API_LABELS[api]}): {exc}") from None
+        return client, server
 
     # ---- Device ------------------------------------------------------------------------------------------
     def _connect(self) -> None:
         if self.virtual:
-            api, port = self._open_virtual()
+            api, port, server = self._open_virtual()
             name = f"{VIRTUAL_CLIENT}:{self.query}"
         else:
             api, name = self._find_port()
-            try:
-                port = mido.Backend(MIDO_BACKEND, api=APIS[api]).open_input(name, callback=self._on_message)
-            except Exception as exc:  # noqa: BLE001 - OSError, rtmidi.SystemError, ...
-                raise DeviceError(f"could not open MIDI input {name!r} ({API_LABELS[api]}): {exc}") from None
+            port, server = self._open_named(api, name)
         profile = self._fixed_profile
         if self._auto_profile and not self.virtual:
             try:
@@ -267,55 +423,57 @@ class MidiInput(Device):
                 self.error = str(exc)
                 profile = None
         with self._lock:
-            self._port, self.api, self.port_name, self.profile = port, api, name, profile
+            self._port, self._port_server = port, server
+            self.api, self.port_name, self.profile = api, name, profile
             self._parser = MidiParser(profile, self.channel)
+            self._stamps = ArrivalClock()  # rtmidi's deltas start again at a new port
+        self._release_probes()  # the reading client lists the ports now: one client in JACK's graph, not two
         self._next_poll = time.monotonic() + self.poll_interval
-
-    def _on_message(self, msg: mido.Message) -> None:
-        """rtmidi's callback (its own thread): stamp at arrival and hand the bytes to the reader."""
-        self._inbox.put((self.clock(), msg.bytes()))
 
     def _read(self) -> Iterable[ControlEvent]:
-        """The events of every message that came; after ``poll_interval`` seconds without one, check that the
-        port is still listed (a message that comes proves it is)."""
-        timeout = self._next_poll - time.monotonic()
-        try:
-            item = self._inbox.get(timeout=timeout) if timeout > 0 else self._inbox.get_nowait()
-        except queue.Empty:
+        """The events of every message rtmidi has queued; when none came, a short sleep, and after
+        ``poll_interval`` seconds without one a check that the port (and its JACK server) is still there."""
+        port, parser, stamps, clock, name = self._port, self._parser, self._stamps, self.clock, self.name
+        out: list[ControlEvent] = []
+        taken = 0
+        while taken < READ_BATCH:
+            got = port.get_message()
+            if got is None:
+                break
+            taken += 1
+            data, delta = got
+            t = stamps.stamp(delta, clock())
+            for c, v, k in parser.feed(data):
+                out.append(ControlEvent(name, c, v, t, k))
+        now = time.monotonic()
+        if taken:
+            self._next_poll = now + self.poll_interval
+        elif now >= self._next_poll:
             self._check_port()
             self._next_poll = time.monotonic() + self.poll_interval
-            return []
-        self._next_poll = time.monotonic() + self.poll_interval
-        out: list[ControlEvent] = []
-        while item is not None:
-            if item is not _WAKE:
-                t, data = item
-                out.extend(ControlEvent(self.name, c, v, t, k) for c, v, k in self._parser.feed(data))
-            try:
-                item = self._inbox.get_nowait()
-            except queue.Empty:
-                item = None
+        else:
+            time.sleep(READ_SLEEP_S)
         return out
 
     def _check_port(self) -> None:
-        if self.virtual or self.api is None:
+        server = self._port_server
+        if server is not None and not server.running():
+            raise DeviceDisconnected("the JACK server stopped")
+        if self.virtual or self._port is None:
             return
         try:
-            names = self._port_names(self.api)
-        except DeviceError as exc:
-            raise DeviceDisconnected(str(exc)) from None
+            names = list(self._port.get_ports())
+        except Exception as exc:  # noqa: BLE001 - rtmidi's errors are not one class
+            raise DeviceDisconnected(f"could not list {API_LABELS[self.api]} MIDI ports: {exc}") from None
         if self.port_name not in names:
             raise DeviceDisconnected(f"MIDI port {self.port_name!r} went away")
 
     def _disconnect(self) -> None:
         with self._lock:
-            port, self._port = self._port, None
+            port, server = self._port, self._port_server
+            self._port = self._port_server = None
         if port is not None:
-            with contextlib.suppress(Exception):  # closing must not raise
-                port.close()
-
-    def _interrupt(self) -> None:
-        self._inbox.put(_WAKE)
+            _release(port, server)
 
     def open(self, wait: bool = True) -> MidiInput:
         """Connect and start the reader thread (see :meth:`Device.open`); a failed open leaves no client behind."""

@@ -225,3 +225,45 @@ class MidiParser:
         else:
             out.append(Parsed(c.name, (value[0] * 128 + value[1]) / 16383.0, c.kind))
         return True
+
+
+class ArrivalClock:
+    """The arrival times of one port's messages on the reader's clock, rebuilt from rtmidi's delta times.
+
+    rtmidi measures each message's delta (seconds since the previous one) where the MIDI API hands it over: in
+    JACK's process callback, once a period, on JACK's clock. Their running sum is every arrival up to one
+    unknown offset from the first. The offset is the smallest ``now - sum`` seen so far, ``now`` being when the
+    reader took each message off rtmidi's queue: a message is never taken before it came, so this can only
+    overestimate the offset, by the shortest wait any message had (a fraction of a millisecond when the reader
+    is idle). Hence a stamp is never later than the moment its message was taken, never earlier than the
+    previous stamp, and stays at the arrival while a busy interpreter keeps the reader waiting for the GIL.
+    The estimate may rise by :attr:`drift` seconds a second (one clock running slower than the other) when a
+    later wait is longer. :meth:`reset` for a new port: rtmidi starts its deltas again from 0.
+    """
+
+    drift = 1e-4
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self._since_first = 0.0
+        self._offset: float | None = None
+        self._seen = 0.0
+        self._last = float("-inf")
+
+    def stamp(self, delta: float, now: float) -> float:
+        """The arrival time of the message rtmidi gave with ``delta``, taken off its queue at ``now``."""
+        if delta > 0.0:
+            self._since_first += delta
+        bound = now - self._since_first
+        if self._offset is None:
+            offset = bound
+        else:
+            offset = min(self._offset + self.drift * max(now - self._seen, 0.0), bound)
+        self._offset, self._seen = offset, now
+        t = self._since_first + offset
+        if t < self._last:
+            t = self._last
+        self._last = t
+        return t
