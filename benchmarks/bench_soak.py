@@ -150,6 +150,9 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=30.0, help="how long to record (default 30)")
     ap.add_argument("--replug", type=float, default=60.0, help="seconds between MIDI unplugs (default 60)")
     ap.add_argument("--keep", metavar="DIR", help="keep the take and its exports in DIR")
+    ap.add_argument("--no-flood", action="store_true", help="leave out the OSC flood")
+    ap.add_argument("--no-midi", action="store_true", help="leave out the MIDI device")
+    ap.add_argument("--gdb", action="store_true", help="run the recorder under gdb (a backtrace if it crashes)")
     args = ap.parse_args()
     seconds = args.minutes * 60
 
@@ -170,9 +173,11 @@ def main() -> int:
     time.sleep(2.0)
     floor_mb = rss_mb(floor.pid)
     floor.wait()
+    gdb = ["gdb", "-batch", "-ex", "handle SIGPIPE nostop", "-ex", "run", "-ex", "bt 30", "--args"]
     rec = subprocess.Popen(
-        [sys.executable, "-m", "puppet.cli", "record", "--device", "sim://sim_demo",
-         "--device", f"midi://{MIDI_PORT}?api=jack", "--device", f"osc://127.0.0.1:{port}",
+        [*(gdb if args.gdb else []), sys.executable, "-m", "puppet.cli", "record", "--device", "sim://sim_demo",
+         *([] if args.no_midi else ["--device", f"midi://{MIDI_PORT}?api=jack"]),
+         "--device", f"osc://127.0.0.1:{port}",
          "--mapping", str(work / "soak.toml"), "--rate", f"{RATE:g}", "--seconds", f"{seconds + 600:g}",
          "-o", str(take)],
         stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "COLUMNS": "200"},
@@ -181,7 +186,8 @@ def main() -> int:
         time.sleep(0.05)
     t_start = time.monotonic()
     flood = OscFlood(stop, port)
-    flood.start()
+    if not args.no_flood:
+        flood.start()
     samples: list[tuple[float, float]] = []
     try:
         from tqdm import tqdm
@@ -199,13 +205,14 @@ def main() -> int:
         time.sleep(5.0)
     if bar is not None:
         bar.close()
-    alive = rec.poll() is None
+    alive = rec.poll() is None and "SIGSEGV" not in (work / "record.log").read_text(errors="replace")
     rec.send_signal(signal.SIGKILL)
     rec.wait()
     killed_after = time.monotonic() - t_start
     stop.set()
     midi.join(5)
-    flood.join(5)
+    if flood.is_alive():
+        flood.join(5)
     log.close()
     jack.terminate()
     jack.wait(10)
