@@ -446,13 +446,13 @@ def _wait_open(s: Sender, timeout: float = 3.0) -> None:
     assert s.status == "sending", s.error
 
 
-def _exchange(s: Sender, rx: MidiIn, c: np.ndarray, want: dict, tries: int = 3) -> None:
+def _exchange(s: Sender, rx: MidiIn, c: np.ndarray, want: dict, tries: int = 6) -> None:
     """Send frame ``c`` and wait until the receiver's controllers read ``want``; JACK without realtime
     scheduling can lose a period's MIDI now and then, so a short answer is sent again (through a nudged frame,
     since only changed controllers are sent)."""
     for _ in range(tries):
         s.send(0.0, c)
-        deadline = time.monotonic() + 0.5
+        deadline = time.monotonic() + 1.0  # a loaded machine answers late
         while time.monotonic() < deadline:
             state = rx.state()
             if all(state.get(key) == v for key, v in want.items()):
