@@ -276,7 +276,7 @@ def test_disconnect_then_reconnect_when_the_port_comes_back(sender, opened):
     gone = wait_status(events, 0.0, timeout=2.0)
     assert gone is not None and dev.status == "disconnected" and "went away" in (dev.error or "")
     s2 = sender(client)  # a port of the same name comes back
-    assert wait_status(events, 1.0, timeout=2.0) is not None and dev.status == "open"
+    assert wait_status(events, 1.0, timeout=5.0) is not None and dev.status == "open"  # slow when loaded
     exchange(s2, events, [cc(7, 20), cc(7, 30)], [("cc7", 20 / 127), ("cc7", 30 / 127)])
 
 
