@@ -8,13 +8,13 @@ import re
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 from PIL import Image
 
 from puppet.resources import synthetic_capture_path
+from tests.interrupt import interrupt
 
 imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
 SYN = str(synthetic_capture_path())
@@ -33,24 +33,7 @@ def run(*args: str) -> subprocess.CompletedProcess:
 
 
 def _interrupt(tmp_path, signum: int, *args: str) -> tuple[int, str, str]:
-    """Start ``facepuppet *args`` (stdout and stderr to files, as a log would be), wait for its first progress
-    line (frames are being written), send ``signum``; (exit status, stdout, stderr)."""
-    out_path, err_path = tmp_path / "stdout.txt", tmp_path / "stderr.txt"
-    with open(out_path, "w") as out, open(err_path, "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "puppet.cli", *args], stdout=out, stderr=err, env=_env())
-        try:
-            deadline = time.monotonic() + 240
-            while " left" not in err_path.read_text():
-                assert proc.poll() is None, f"ended early ({proc.returncode}): {err_path.read_text()}"
-                assert time.monotonic() < deadline, "no progress line in 240 s"
-                time.sleep(0.2)
-            proc.send_signal(signum)
-            code = proc.wait(timeout=120)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-    return code, out_path.read_text(), err_path.read_text()
+    return interrupt(tmp_path, signum, *args)
 
 
 @pytest.mark.parametrize(("signum", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])

@@ -6,8 +6,6 @@ from __future__ import annotations
 import os
 import re
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -15,6 +13,7 @@ import pytest
 
 from puppet.cli.main import main as cli_main
 from puppet.takes.take import Take
+from tests.interrupt import interrupt
 
 imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
 
@@ -74,27 +73,9 @@ def test_a_stopped_export_leaves_a_playable_video(egl, model, files, tmp_path):
 
     src = write_take(_take(model, 300.0, 30.0), tmp_path / "long.take")  # 9000 frames: minutes to render
     out = tmp_path / "long.mp4"
-    err_path = tmp_path / "stderr.txt"
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     argv = ["export", str(src), "--to", str(out), "--model", str(files), "--single", "--size", "64x48"]
-    with open(err_path, "w") as err:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "puppet.cli", *argv, "--levels", "1"],
-            stdout=subprocess.PIPE, stderr=err, text=True, env=env,
-        )  # fmt: skip
-        try:
-            deadline = time.monotonic() + 240
-            while " left" not in err_path.read_text():
-                assert proc.poll() is None, f"ended early ({proc.returncode}): {err_path.read_text()}"
-                assert time.monotonic() < deadline, "no progress line in 240 s"
-                time.sleep(0.2)
-            proc.send_signal(signal.SIGTERM)
-            stdout, _ = proc.communicate(timeout=120)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-    assert proc.returncode == 143, stdout + err_path.read_text()
+    code, stdout, err = interrupt(tmp_path, signal.SIGTERM, *argv, "--levels", "1")
+    assert code == 143, stdout + err
     said = re.search(
         rf"^interrupted: {re.escape(str(out))} holds (\d+) frames \(([\d.]+) s\) of 9000$", stdout, re.M
     )
