@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import itertools
 import os
-import shutil
-import subprocess
 import time
 
 import pytest
 
 import devices
 from devices import STATUS, ControlEvent, DeviceError, EventQueue
+from tests.jack import private_jack
 
 rtmidi = pytest.importorskip("rtmidi")
 midi = pytest.importorskip("devices.midi")
@@ -65,38 +64,9 @@ def test_same_port_ignores_alsa_addresses():
 # ---- the JACK server -------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def jack():
-    """A private JACK server (dummy driver, 64 frames at 48 kHz) for this module; its name goes to
-    JACK_DEFAULT_SERVER so that every JACK client of the test process uses it."""
-    if shutil.which("jackd") is None or shutil.which("jack_wait") is None:
-        pytest.skip("jackd is not installed (apt-get install jackd2)")
-    if "jack" not in midi.compiled_apis():
-        pytest.skip("python-rtmidi was built without JACK")
-    name = f"facepuppet-test-{os.getpid()}"
-    old = os.environ.get("JACK_DEFAULT_SERVER")
-    os.environ["JACK_DEFAULT_SERVER"] = name
-    proc = subprocess.Popen(
-        ["jackd", "-n", name, "-r", "-d", "dummy", "-r", "48000", "-p", "64"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        ready = subprocess.run(["jack_wait", "-w", "-t", "10"], capture_output=True, text=True, timeout=20)
-        if ready.returncode != 0 or proc.poll() is not None:
-            err = proc.stderr.read() if proc.poll() is not None else ready.stderr
-            pytest.skip(f"jackd did not start: {err.strip()[-300:]}")
+    """A private JACK server for this module (see tests/jack.py); yields its name."""
+    with private_jack("facepuppet-test") as name:
         yield name
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-        if old is None:
-            os.environ.pop("JACK_DEFAULT_SERVER", None)
-        else:
-            os.environ["JACK_DEFAULT_SERVER"] = old
 
 
 class Sender:

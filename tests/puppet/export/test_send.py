@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import socket
-import subprocess
 import threading
 import time
 
@@ -35,6 +33,7 @@ from puppet.export.send import (
 )
 from puppet.export.vmc import OscFrames, VmcFrames, head_quaternion
 from puppet.face.model import FaceModel
+from tests.jack import private_jack
 from tests.osc_receiver import APPLY, OscReceiver
 
 JAW = ARKIT_NAMES.index("JawOpen")
@@ -382,38 +381,10 @@ def test_a_closed_port_is_reported_once_costs_nothing_and_recovers(stage, monkey
 # ---- MIDI through a JACK dummy server -------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def jack():
-    """A private JACK server (dummy driver, 64 frames at 48 kHz) for this module, as in tests/devices."""
+    """A private JACK server for this module; yields python-rtmidi."""
     rtmidi = pytest.importorskip("rtmidi")
-    midi = pytest.importorskip("devices.midi")
-    if shutil.which("jackd") is None or shutil.which("jack_wait") is None:
-        pytest.skip("jackd is not installed (apt-get install jackd2)")
-    if "jack" not in midi.compiled_apis():
-        pytest.skip("python-rtmidi was built without JACK")
-    name = f"facepuppet-send-{os.getpid()}"
-    old = os.environ.get("JACK_DEFAULT_SERVER")
-    os.environ["JACK_DEFAULT_SERVER"] = name
-    proc = subprocess.Popen(
-        ["jackd", "-n", name, "-r", "-d", "dummy", "-r", "48000", "-p", "64"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        ready = subprocess.run(["jack_wait", "-w", "-t", "10"], capture_output=True, text=True, timeout=20)
-        if ready.returncode != 0 or proc.poll() is not None:
-            pytest.skip(f"jackd did not start: {(ready.stderr or '').strip()[-300:]}")
+    with private_jack("facepuppet-send"):
         yield rtmidi
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-        if old is None:
-            os.environ.pop("JACK_DEFAULT_SERVER", None)
-        else:
-            os.environ["JACK_DEFAULT_SERVER"] = old
 
 
 class MidiIn:
