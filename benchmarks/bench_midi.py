@@ -5,9 +5,10 @@ Run from the repository root with ``python benchmarks/bench_midi.py`` (``--count
 running JACK server (``JACK_DEFAULT_SERVER`` or the default one) or, when none runs, starts its own
 ``jackd -r -d dummy -r 48000 -p 64``, counts the xruns it reports, and stops it at the end. The target: a
 median and p99 within one frame period at 60 Hz plus one JACK period. ``--busy`` runs a CPU-bound Python thread
-beside the driver, as a frame loop would. No Python runs in JACK's process thread (rtmidi queues, the driver's
-reader thread drains and stamps each event with its arrival), so a busy interpreter delays when the loop gets
-the events (the drained row), not their stamps; messages lost are then JACK's own xruns (on a loaded machine
+beside the driver, as a frame loop would. No Python runs in JACK's process thread (rtmidi queues; the driver's
+MIDI process, devices.midi_host, drains and stamps each message with its arrival; the driver's reader thread
+parses what comes through the pipe), so a busy interpreter delays when the loop gets the events (the drained
+row), not their stamps; messages lost are then JACK's own xruns (on a loaded machine
 without realtime scheduling). Before, the driver's callback ran in JACK's thread and waited there for the GIL.
 """
 

@@ -89,30 +89,29 @@ class MidiSender(threading.Thread):
         self.replugs = 0
 
     def run(self) -> None:
-        import rtmidi
+        from devices.midi_host import MidiHost
 
-        out = None
+        host = None
         value = 0
         opened_at = 0.0
         while not self.stop.is_set():
-            if out is None:
-                out = rtmidi.MidiOut(rtmidi.API_UNIX_JACK, name="soak-sender")
-                out.open_virtual_port(MIDI_PORT)
+            if host is None:
+                host = MidiHost()
+                host.call("open_out", api="jack", client="soak-sender", virtual=MIDI_PORT)
                 opened_at = time.monotonic()
                 time.sleep(0.5)  # the recorder sees the port come back before the first CC
             if time.monotonic() - opened_at > self.replug_s:
-                out.close_port()
-                del out
-                out = None
+                host.close()
+                host = None
                 self.replugs += 1
                 self.stop.wait(self.gap_s)
                 continue
             value = (value + 1) % 128
-            out.send_message([0xB0, 7, value])
+            host.notify("send", messages=[[0xB0, 7, value]])
             self.sent += 1
             time.sleep(MIDI_GAP)
-        if out is not None:
-            out.close_port()
+        if host is not None:
+            host.close()
 
 
 class OscFlood(threading.Thread):

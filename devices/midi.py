@@ -10,30 +10,27 @@ the ``MIDO_BACKEND`` environment variable names (``mido.backends.rtmidi/UNIX_JAC
 the first compiled API that starts here and has the port (unlike rtmidi itself, an API that fails to start,
 such as ALSA without ``/dev/snd``, is skipped).
 
-Reading: no Python runs in the MIDI API's thread. rtmidi, given no callback, keeps what comes in its own C++
-queue (:data:`QUEUE_SIZE` messages), filled by JACK's process callback (or ALSA's, CoreMIDI's input thread);
-the device's one reader thread drains it, parses, and sleeps :data:`READ_SLEEP_S` when it is empty. A busy
-interpreter (the engine, a render) therefore only delays the reader, and JACK's thread is never late waiting
-for the GIL (it was, through mido's callback, and lost messages). Each event is stamped with its message's
-arrival, rebuilt from rtmidi's delta times by :class:`~devices.midi_parse.ArrivalClock`, not with the moment
-the reader got to it (that may be a GIL switch interval later).
+Reading happens in a child process (:mod:`devices.midi_host`), which holds the rtmidi clients: rtmidi's JACK
+threads have crashed whole processes under load, and a crash of the child is only a disconnect here (the
+device reconnects with a fresh child; the take and the engine go on). In the child no Python runs in the MIDI
+API's thread: rtmidi queues, the child's reader drains the queue and stamps each message with its arrival,
+rebuilt from rtmidi's delta times on ``time.monotonic`` (one clock for every process), and this device's one
+reader thread parses what comes through the pipe.
 
-Going away: rtmidi says nothing when a port goes away, so while idle the reader checks the port list every
+Going away: rtmidi says nothing when a port goes away, so while idle the child checks the port list every
 :attr:`MidiInput.poll_interval` seconds; a vanished port is a disconnect, and the base class reconnects when a
 port of that name comes back (a port removed and recreated within one interval is not noticed: rtmidi does not
 show connections). A JACK server that stops is invisible to its clients (they go on listing the old ports), so
 the reader also checks the server as libjack itself does before it opens a client: a connection to the
 server's request socket, whose identity tells a restarted server from the old one. A stopped server is a
-disconnect; the reconnection waits, opening no client, until a server runs again. The rtmidi clients of a
-server that stopped are abandoned (:func:`abandon`), never closed: once any new client opens in the process,
-libjack frees the old ones and closing one crashes the process (seen with jackd 1.9.21). A JACK whose socket
-is not where JACK2 puts it (PipeWire's) is not watched: its stops go unnoticed, as before.
+disconnect; the child is killed (its clients are never closed: libjack may have freed them), and the
+reconnection waits, opening no client, until a server runs again. A JACK whose socket is not where JACK2 puts
+it (PipeWire's) is not watched: its stops go unnoticed, as before.
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import os
 import re
 import socket
@@ -49,20 +46,13 @@ import rtmidi
 from devices.base import Device, DeviceDisconnected, DeviceError, DeviceInfo, DeviceSpec, match_name
 from devices.events import Clock, ControlEvent, EventQueue
 
-from .midi_parse import ArrivalClock, MidiParser
+from .midi_host import APIS, HostError, HostGone, MidiHost, PortGone
+from .midi_parse import MidiParser
 from .midi_profiles import MidiProfile, find_profile, load_profile
 
 MIDO_BACKEND = "mido.backends.rtmidi"
 """The mido backend that ``MIDO_BACKEND`` must name (facepuppet reads input through python-rtmidi itself, as
 mido's rtmidi backend does; ``facepuppet --send midi://`` writes through mido)."""
-
-APIS: dict[str, str] = {
-    "alsa": "LINUX_ALSA",
-    "jack": "UNIX_JACK",
-    "coremidi": "MACOSX_CORE",
-    "winmm": "WINDOWS_MM",
-}
-"""The ``api=`` names and the mido/rtmidi API each means (``API_UNIX_JACK`` ...)."""
 
 API_LABELS = {"alsa": "ALSA", "jack": "JACK", "coremidi": "CoreMIDI", "winmm": "WinMM"}
 _ALIASES = {
@@ -76,12 +66,6 @@ VIRTUAL_PREFIX = "virtual:"
 VIRTUAL_CLIENT = "facepuppet"
 PROBE_RETRY_S = 5.0
 """An API that failed to start is not tried again for this long (each try may print the library's noise)."""
-QUEUE_SIZE = 65536
-"""Messages rtmidi's queue holds for the reader (a minute of a saturated 31.25 kbaud DIN cable)."""
-READ_SLEEP_S = 0.0005
-"""How long the reader sleeps when rtmidi's queue is empty."""
-READ_BATCH = 4096
-"""At most this many messages are parsed before their events are handed on."""
 INPUT_CLIENT, INPUT_PORT = "facepuppet-in", "in"
 """The client and port names of the input that reads a named port."""
 
@@ -191,60 +175,17 @@ class JackServer:
         return jack_server_id(self.path) == self.ident
 
 
-_ABANDONED: list = []
-
-
-def abandon(client: object) -> None:
-    """Keep an rtmidi client of a JACK server that stopped, untouched, for the rest of the process.
-
-    Closing it is not safe: when any client of this process opens after the server stopped, libjack frees the
-    old clients, and rtmidi's close (or its destructor, when Python frees the object, at exit too) then uses
-    freed memory. So the client is given a reference that is never dropped. What it holds (its queue, two
-    megabytes for a reader) is lost once per server stop."""
-    _ABANDONED.append(client)
-    with contextlib.suppress(AttributeError):  # not CPython: the list alone holds it
-        ctypes.pythonapi.Py_IncRef(ctypes.py_object(client))
-
-
-def _release(client: object, server: JackServer | None) -> None:
-    """Close an rtmidi client, or abandon it when the JACK server it belongs to has stopped."""
-    if server is not None and not server.running():
-        abandon(client)
-        return
-    with contextlib.suppress(Exception):  # closing must not raise
-        client.close_port()
-    with contextlib.suppress(Exception):
-        client.delete()
-
-
-def _new_probe(api: str) -> rtmidi.MidiIn:
-    try:
-        with _quiet_native():
-            return rtmidi.MidiIn(getattr(rtmidi, f"API_{APIS[api]}"), name="facepuppet-probe")
-    except Exception as exc:  # rtmidi.SystemError: the API's server or driver is not there
-        raise DeviceError(f"MIDI through {API_LABELS[api]} is unavailable here: {exc}") from None
-
-
 def _spec_name(port: str) -> str:
     return quote(port, safe=" :()'!*,;+=$@")
 
 
 # ---- the device --------------------------------------------------------------------------------------------
-def _new_input(api: str, client_name: str) -> rtmidi.MidiIn:
-    """An rtmidi input client in queue mode (no callback: rtmidi queues, the reader drains), ignoring SysEx,
-    MIDI clock and active sensing (the parser skips them anyway)."""
-    with _quiet_native():
-        client = rtmidi.MidiIn(getattr(rtmidi, f"API_{APIS[api]}"), name=client_name, queue_size_limit=QUEUE_SIZE)
-    client.ignore_types(sysex=True, timing=True, active_sense=True)
-    return client
-
-
 class MidiInput(Device):
     """A MIDI input port (or a virtual one) as a facepuppet device; see the module's docstring for the spec."""
 
     scheme = "midi"
     poll_interval = 0.1
-    """Seconds without a message after which the reader checks that the port, and a JACK server, are there."""
+    """Seconds without a message after which the port, and a JACK server, are checked."""
 
     def __init__(self, spec: DeviceSpec, events: EventQueue, clock: Clock = time.monotonic):
         super().__init__(spec, events, clock)
@@ -267,16 +208,12 @@ class MidiInput(Device):
         self.profile: MidiProfile | None = self._fixed_profile
         self.api: str | None = None
         self.port_name: str | None = None
-        self._port: rtmidi.MidiIn | None = None
-        self._port_server: JackServer | None = None
+        self._host: MidiHost | None = None
+        self._host_server: JackServer | None = None  # the JACK server the child's clients belong to
+        self._reading = False
         self._parser = MidiParser(self._fixed_profile, self.channel)
-        self._stamps = ArrivalClock()
-        self._probes: dict[str, rtmidi.MidiIn] = {}
-        self._probe_server: dict[str, JackServer | None] = {}
-        self._probe_born: dict[str, float] = {}
-        self._probe_failed: dict[str, tuple[float, str, JackServer | None]] = {}  # api -> (when, why, server)
+        self._failed: dict[str, tuple[float, str, JackServer | None]] = {}  # api -> (when, why, server)
         self._jack_seen: set[str] = set()  # JACK server sockets seen: one missing now means its server is down
-        self._next_poll = 0.0
 
     # ---- the JACK server ---------------------------------------------------------------------------------
     def _server_for(self, api: str) -> JackServer | None:
@@ -293,42 +230,50 @@ class MidiInput(Device):
         self._jack_seen.add(path)
         return JackServer(path, ident)
 
+    # ---- the MIDI process --------------------------------------------------------------------------------
+    def _host_for(self, server: JackServer | None) -> MidiHost:
+        """The child process that holds this device's rtmidi clients: a fresh one when there is none, it went,
+        or its JACK server is not this one (the old one is killed: its clients belong to a server that went)."""
+        host = self._host
+        if host is not None and host.alive() and (server is None or self._host_server in (None, server)):
+            if server is not None:
+                self._host_server = server
+            return host
+        self._drop_host(kill=True)
+        try:
+            self._host = MidiHost()
+        except OSError as exc:
+            raise DeviceError(f"could not start the MIDI process: {exc}") from None
+        self._host_server = server
+        return self._host
+
+    def _drop_host(self, kill: bool = False) -> None:
+        host, self._host, self._host_server = self._host, None, None
+        self._reading = False
+        if host is not None:
+            host.kill() if kill else host.close()
+
+    def _call(self, server: JackServer | None, op: str, **args: object):
+        try:
+            return self._host_for(server).call(op, **args)
+        except HostGone as exc:
+            self._drop_host(kill=True)
+            raise DeviceError(str(exc)) from None
+
     # ---- ports -------------------------------------------------------------------------------------------
-    def _probe(self, api: str) -> rtmidi.MidiIn:
+    def _port_names(self, api: str) -> list[str]:
         server = self._server_for(api)
-        probe = self._probes.get(api)
-        if probe is not None:
-            born = self._probe_server.get(api)
-            if born is None or born == server:
-                return probe
-            self._drop_probe(api)  # a client of a server that stopped: abandoned
-        failed = self._probe_failed.get(api)
+        failed = self._failed.get(api)
         if failed is not None and time.monotonic() - failed[0] < PROBE_RETRY_S and failed[2] == server:
             raise DeviceError(failed[1])
         try:
-            probe = self._probes[api] = _new_probe(api)
-        except DeviceError as exc:
-            self._probe_failed[api] = (time.monotonic(), str(exc), server)
-            raise
-        self._probe_failed.pop(api, None)
-        self._probe_server[api] = server
-        self._probe_born[api] = time.monotonic()
-        return probe
-
-    def _port_names(self, api: str) -> list[str]:
-        try:
-            return list(self._probe(api).get_ports())
-        except DeviceError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - a broken client: start a fresh one next time
-            self._drop_probe(api)
-            raise DeviceError(f"could not list {API_LABELS[api]} MIDI ports: {exc}") from None
-
-    def _drop_probe(self, api: str) -> None:
-        probe = self._probes.pop(api, None)
-        server = self._probe_server.pop(api, None)
-        if probe is not None:
-            _release(probe, server)
+            names = self._call(server, "ports", api=api, kind="in")
+        except HostError as exc:  # rtmidi.SystemError: the API's server or driver is not there
+            why = f"MIDI through {API_LABELS[api]} is unavailable here: {exc}"
+            self._failed[api] = (time.monotonic(), why, server)
+            raise DeviceError(why) from None
+        self._failed.pop(api, None)
+        return list(names)
 
     def _candidate_apis(self) -> list[str]:
         if self.requested_api:
@@ -358,17 +303,16 @@ class MidiInput(Device):
             listed += [f"{n!r} ({api})" for n in names]
         # a client of a JACK server that restarted keeps listing the old ports: where the server is not watched,
         # start afresh now and then
-        for api in list(self._probes):
-            unwatched = self._probe_server.get(api) is None
-            if unwatched and time.monotonic() - self._probe_born.get(api, 0.0) > PROBE_RETRY_S:
-                self._drop_probe(api)
+        host = self._host
+        if host is not None and self._host_server is None and time.monotonic() - host.born > PROBE_RETRY_S:
+            self._drop_host(kill=True)
         if not listed and problems:
             raise DeviceError(f"{self.spec.text}: " + "; ".join(problems))
         avail = ", ".join(listed) or "none connected"
         more = f" ({'; '.join(problems)})" if problems else ""
         raise DeviceError(f"no MIDI input port matches {self.query!r}; available: {avail}{more}")
 
-    def _open_virtual(self) -> tuple[str, rtmidi.MidiIn, JackServer | None]:
+    def _open_virtual(self) -> tuple[str, JackServer | None]:
         problems = []
         for api in self._candidate_apis():
             if api == "winmm":
@@ -376,45 +320,34 @@ class MidiInput(Device):
                 continue
             try:
                 server = self._server_for(api)
-                client = _new_input(api, VIRTUAL_CLIENT)
-            except Exception as exc:  # noqa: BLE001 - DeviceError, rtmidi's errors (not one class)
+                self._call(server, "open_in", api=api, client=VIRTUAL_CLIENT, virtual=self.query)
+            except (DeviceError, HostError) as exc:
+                self._drop_host(kill=True)  # a half-opened client is not reused
                 problems.append(f"{API_LABELS[api]}: {exc}")
                 continue
-            try:
-                client.open_virtual_port(self.query)
-            except Exception as exc:  # noqa: BLE001
-                _release(client, server)
-                problems.append(f"{API_LABELS[api]}: {exc}")
-                continue
-            return api, client, server
+            return api, server
         raise DeviceError(f"{self.spec.text}: could not open a virtual MIDI input: {'; '.join(problems)}")
 
-    def _open_named(self, api: str, name: str) -> tuple[rtmidi.MidiIn, JackServer | None]:
+    def _open_named(self, api: str, name: str) -> JackServer | None:
         server = self._server_for(api)
         try:
-            client = _new_input(api, INPUT_CLIENT)
-        except Exception as exc:  # noqa: BLE001 - rtmidi.SystemError, ...
+            opening = {"client": INPUT_CLIENT, "port": name, "label": INPUT_PORT, "poll": self.poll_interval}
+            self._call(server, "open_in", api=api, **opening)
+        except HostError as exc:
+            self._drop_host(kill=True)
+            if "went away" in str(exc):
+                raise DeviceError(str(exc)) from None
             raise DeviceError(f"could not open MIDI input {name!r} ({API_LABELS[api]}): {exc}") from None
-        try:
-            names = list(client.get_ports())
-            if name not in names:
-                raise DeviceError(f"MIDI port {name!r} went away")
-            client.open_port(names.index(name), INPUT_PORT)
-        except Exception as exc:  # noqa: BLE001
-            _release(client, server)
-            if isinstance(exc, DeviceError):
-                raise
-            raise DeviceError(f"could not open MIDI input {name!r} ({API_LABELS[api]}): {exc}") from None
-        return client, server
+        return server
 
     # ---- Device ------------------------------------------------------------------------------------------
     def _connect(self) -> None:
         if self.virtual:
-            api, port, server = self._open_virtual()
+            api, server = self._open_virtual()
             name = f"{VIRTUAL_CLIENT}:{self.query}"
         else:
             api, name = self._find_port()
-            port, server = self._open_named(api, name)
+            server = self._open_named(api, name)
         profile = self._fixed_profile
         if self._auto_profile and not self.virtual:
             try:
@@ -423,75 +356,54 @@ class MidiInput(Device):
                 self.error = str(exc)
                 profile = None
         with self._lock:
-            self._port, self._port_server = port, server
+            self._host_server = server
+            self._reading = True
             self.api, self.port_name, self.profile = api, name, profile
             self._parser = MidiParser(profile, self.channel)
-            self._stamps = ArrivalClock()  # rtmidi's deltas start again at a new port
-        self._release_probes()  # the reading client lists the ports now: one client in JACK's graph, not two
-        self._next_poll = time.monotonic() + self.poll_interval
 
     def _read(self) -> Iterable[ControlEvent]:
-        """The events of every message rtmidi has queued; when none came, a short sleep, and after
-        ``poll_interval`` seconds without one a check that the port (and its JACK server) is still there."""
-        port, parser, stamps, clock, name = self._port, self._parser, self._stamps, self.clock, self.name
-        out: list[ControlEvent] = []
-        taken = 0
-        while taken < READ_BATCH:
-            got = port.get_message()
-            if got is None:
-                break
-            taken += 1
-            data, delta = got
-            t = stamps.stamp(delta, clock())
-            for c, v, k in parser.feed(data):
-                out.append(ControlEvent(name, c, v, t, k))
-        now = time.monotonic()
-        if taken:
-            self._next_poll = now + self.poll_interval
-        elif now >= self._next_poll:
-            self._check_port()
-            self._next_poll = time.monotonic() + self.poll_interval
-        else:
-            time.sleep(READ_SLEEP_S)
-        return out
-
-    def _check_port(self) -> None:
-        server = self._port_server
-        if server is not None and not server.running():
-            raise DeviceDisconnected("the JACK server stopped")
-        if self.virtual or self._port is None:
-            return
+        """The events of the messages the MIDI process passed on, waiting up to ``poll_interval`` seconds for
+        one; when none came, a check that the JACK server is still there (the process watches the port)."""
+        host, parser, name = self._host, self._parser, self.name
+        if host is None or not self._reading:
+            raise DeviceDisconnected("the MIDI process is not running")
         try:
-            names = list(self._port.get_ports())
-        except Exception as exc:  # noqa: BLE001 - rtmidi's errors are not one class
-            raise DeviceDisconnected(f"could not list {API_LABELS[self.api]} MIDI ports: {exc}") from None
-        if self.port_name not in names:
-            raise DeviceDisconnected(f"MIDI port {self.port_name!r} went away")
+            got = host.messages(self.poll_interval)
+        except (HostGone, PortGone) as exc:
+            raise DeviceDisconnected(str(exc)) from None
+        if not got:
+            server = self._host_server
+            if server is not None and not server.running():
+                raise DeviceDisconnected("the JACK server stopped")
+            return ()
+        clock = self.clock
+        shift = 0.0 if clock is time.monotonic else clock() - time.monotonic()
+        out: list[ControlEvent] = []
+        for t, data in got:
+            for c, v, k in parser.feed(data):
+                out.append(ControlEvent(name, c, v, t + shift, k))
+        return out
 
     def _disconnect(self) -> None:
         with self._lock:
-            port, server = self._port, self._port_server
-            self._port = self._port_server = None
-        if port is not None:
-            _release(port, server)
+            server = self._host_server
+            stopped = server is not None and not server.running()
+            self._drop_host(kill=stopped)  # a server that stopped: its clients are not closed, only dropped
 
     def open(self, wait: bool = True) -> MidiInput:
-        """Connect and start the reader thread (see :meth:`Device.open`); a failed open leaves no client behind."""
+        """Connect and start the reader thread (see :meth:`Device.open`); a failed open leaves no child behind."""
         try:
             super().open(wait)
         except BaseException:
-            self._release_probes()
+            self._drop_host(kill=True)
             raise
         return self
 
     def close(self, timeout: float = 2.0) -> None:
-        """Stop the reader, close the port and the port-listing clients; safe to call twice."""
+        """Stop the reader and the MIDI process; safe to call twice."""
         super().close(timeout)
-        self._release_probes()
-
-    def _release_probes(self) -> None:
-        for api in list(self._probes):
-            self._drop_probe(api)
+        with self._lock:
+            self._drop_host()
 
 
 # ---- the backend interface ---------------------------------------------------------------------------------
@@ -507,36 +419,41 @@ def enumerate_devices() -> list[DeviceInfo]:
     apis = [api] if api else compiled_apis()
     found: list[DeviceInfo] = []
     problems: list[str] = []
-    for a in apis:
-        try:
-            probe = _new_probe(a)
-        except DeviceError as exc:
-            problems.append(str(exc))
-            continue
-        try:
-            names = list(probe.get_ports())
-        except Exception as exc:  # noqa: BLE001
-            problems.append(f"could not list {API_LABELS[a]} MIDI ports: {exc}")
-            continue
-        finally:
-            probe.delete()
-        for name in names:
+    try:
+        host = MidiHost()
+    except OSError as exc:
+        raise DeviceError(f"could not start the MIDI process: {exc}") from None
+    try:
+        for a in apis:
             try:
-                profile = find_profile(name)
-            except DeviceError:
-                profile = None
-            what = f"MIDI input {name!r} ({API_LABELS[a]})"
-            if profile is not None:
-                what += f", profile {profile.id} ({profile.name})"
-            found.append(DeviceInfo("midi", f"midi://{_spec_name(name)}?api={a}", what))
-        if a != "winmm":
-            found.append(
-                DeviceInfo(
-                    "midi",
-                    f"midi://{VIRTUAL_PREFIX}{VIRTUAL_CLIENT}?api={a}",
-                    f"a virtual MIDI input ({API_LABELS[a]}) that other software can connect to and play",
+                names = list(host.call("ports", api=a, kind="in"))
+            except HostError as exc:
+                problems.append(f"MIDI through {API_LABELS[a]} is unavailable here: {exc}")
+                continue
+            except HostGone as exc:
+                problems.append(f"could not list {API_LABELS[a]} MIDI ports: {exc}")
+                host.kill()
+                host = MidiHost()
+                continue
+            for name in names:
+                try:
+                    profile = find_profile(name)
+                except DeviceError:
+                    profile = None
+                what = f"MIDI input {name!r} ({API_LABELS[a]})"
+                if profile is not None:
+                    what += f", profile {profile.id} ({profile.name})"
+                found.append(DeviceInfo("midi", f"midi://{_spec_name(name)}?api={a}", what))
+            if a != "winmm":
+                found.append(
+                    DeviceInfo(
+                        "midi",
+                        f"midi://{VIRTUAL_PREFIX}{VIRTUAL_CLIENT}?api={a}",
+                        f"a virtual MIDI input ({API_LABELS[a]}) that other software can connect to and play",
+                    )
                 )
-            )
+    finally:
+        host.close()
     if not found and problems:
         raise DeviceError("; ".join(problems))
     return found

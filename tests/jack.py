@@ -1,10 +1,13 @@
-"""A private JACK server (dummy driver, 64 frames at 48 kHz) for the MIDI tests; skips where JACK cannot run."""
+"""A private JACK server (dummy driver, 64 frames at 48 kHz) for the MIDI tests, skipping where JACK cannot run,
+and the tests' own JACK clients (a sender, a receiver), each in a MIDI process of its own
+(:mod:`devices.midi_host`) so that rtmidi's JACK threads cannot take the test process down."""
 
 from __future__ import annotations
 
 import os
 import shutil
 import subprocess
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -46,3 +49,79 @@ def private_jack(prefix: str) -> Iterator[str]:
             os.environ.pop("JACK_DEFAULT_SERVER", None)
         else:
             os.environ["JACK_DEFAULT_SERVER"] = old
+
+
+GAP = 0.0015
+"""Seconds between paced sends (JACK drops bursts of more than about 80 messages within one period)."""
+
+
+class Sender:
+    """Another JACK client with a MIDI output port: a virtual one that the driver opens by name, or one connected
+    to another client's input (``connect_to``)."""
+
+    def __init__(self, client: str, port: str = "out", connect_to: str | None = None):
+        from devices.midi_host import MidiHost
+
+        self.client, self.port = client, port
+        self.host: MidiHost | None = MidiHost()
+        if connect_to is None:
+            self.host.call("open_out", api="jack", client=client, virtual=port)
+        else:
+            names = self.host.call("ports", api="jack", kind="out")
+            assert connect_to in names, names
+            self.host.call("open_out", api="jack", client=client, port=connect_to, label=port)
+
+    @property
+    def name(self) -> str:
+        return f"{self.client}:{self.port}"
+
+    def send(self, *messages: list[int]) -> list[float]:
+        """Send paced, :data:`GAP` apart; the monotonic time of each send."""
+        return self.send_paced(list(messages))
+
+    def send_paced(self, messages: list[list[int]], every: int = 1, gap: float = GAP) -> list[float]:
+        """Send, sleeping ``gap`` seconds after each ``every`` messages; the monotonic time of each send."""
+        timeout = 10.0 + 2 * gap * len(messages) / every
+        return self.host.call("send", messages=messages, gap=gap, every=every, timeout=timeout)
+
+    def abandon(self) -> None:
+        """Drop a sender whose JACK server was killed: its process is killed, its client never closed."""
+        if self.host is not None:
+            self.host.kill()
+            self.host = None
+
+    def close(self) -> None:
+        if self.host is not None:
+            self.host.close()
+            self.host = None
+
+
+class Receiver:
+    """A JACK MIDI input connected to another client's output port: every message it got."""
+
+    def __init__(self, client: str, port: str):
+        from devices.midi_host import MidiHost
+
+        self.host = MidiHost()
+        names = self.host.call("ports", api="jack", kind="in")
+        assert port in names, names
+        self.host.call("open_in", api="jack", client=client, port=port, label="in")
+        self._got: list[list[int]] = []
+
+    def messages(self, wait: float = 0.0) -> list[list[int]]:
+        """Every message received so far (waiting up to ``wait`` seconds for a first new one)."""
+        self._got += [m for _, m in self.host.messages(wait)]
+        return self._got
+
+    def close(self) -> None:
+        self.host.close()
+
+
+def wait_until(check, timeout: float = 2.0, step: float = 0.005) -> bool:
+    """Whether ``check()`` came true within ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while not check():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(step)
+    return True

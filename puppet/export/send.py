@@ -272,8 +272,9 @@ class OscDestination(UdpDestination):
 
 
 class MidiDestination(Destination):
-    """Control changes out of a MIDI port (mido on python-rtmidi); only the controllers whose value changed are
-    sent, and all of them again whenever the port is (re)opened."""
+    """Control changes out of a MIDI port, through python-rtmidi in a MIDI process of its own
+    (:mod:`devices.midi_host`: a crash there is a port that went away, not a stopped performance); only the
+    controllers whose value changed are sent, and all of them again whenever the port is (re)opened."""
 
     def __init__(self, spec: SendSpec, model: FaceModel) -> None:
         from devices.base import DeviceError
@@ -308,8 +309,7 @@ class MidiDestination(Destination):
         self.limits = np.asarray(model.limits, dtype=np.float64)
         self.api: str | None = None
         self.port_name: str | None = None
-        self._port = None
-        self._probe = None
+        self._host = None
         self._last: np.ndarray | None = None
         self._next_check = 0.0
 
@@ -319,42 +319,40 @@ class MidiDestination(Destination):
         return [self.requested_api] if self.requested_api else compiled_apis()
 
     def open(self) -> None:
-        import mido
-        import rtmidi
-
         from devices.base import DeviceError, match_name
-        from devices.midi import API_LABELS, APIS, MIDO_BACKEND, VIRTUAL_CLIENT, _quiet_native
+        from devices.midi import API_LABELS, VIRTUAL_CLIENT
+        from devices.midi_host import HostError, HostGone, MidiHost
 
+        self.close()
         problems: list[str] = []
         listed: list[str] = []
         for api in self._apis():
             if self.virtual and api == "winmm":
                 problems.append("WinMM has no virtual ports (use loopMIDI and midi://PORT)")
                 continue
+            host = None
             try:
-                backend = mido.Backend(MIDO_BACKEND, api=APIS[api])
+                host = MidiHost()
                 if self.virtual:
-                    with _quiet_native():
-                        port = backend.open_output(self.query, virtual=True, client_name=VIRTUAL_CLIENT)
+                    host.call("open_out", api=api, client=VIRTUAL_CLIENT, virtual=self.query)
                     name = f"{VIRTUAL_CLIENT}:{self.query}"
                 else:
-                    with _quiet_native():
-                        probe = rtmidi.MidiOut(getattr(rtmidi, f"API_{APIS[api]}"), name="facepuppet-probe")
-                    names = list(probe.get_ports())
+                    names = list(host.call("ports", api=api, kind="out"))
                     if not any(self.query.lower() in n.lower() for n in names):
-                        probe.delete()
                         listed += [f"{n!r} ({api})" for n in names]
+                        host.close()
                         continue
                     name = match_name(self.query, names, "MIDI output port")
-                    with _quiet_native():
-                        port = backend.open_output(name)
-                    self._probe = probe
-            except DeviceError as exc:  # several ports match
-                raise DestinationDown(f"{self.spec.text}: {exc}", reopen=True) from None
-            except Exception as exc:  # noqa: BLE001 - rtmidi's errors are not one class
+                    host.call("open_out", api=api, client=VIRTUAL_CLIENT, port=name, label="out")
+            except (HostError, HostGone, OSError) as exc:
+                if host is not None:
+                    host.kill()
                 problems.append(f"{API_LABELS[api]}: {exc}")
                 continue
-            self._port, self.api, self.port_name = port, api, name
+            except DeviceError as exc:  # several ports match
+                host.close()
+                raise DestinationDown(f"{self.spec.text}: {exc}", reopen=True) from None
+            self._host, self.api, self.port_name = host, api, name
             self._last = None
             self._next_check = time.monotonic() + RETRY_S
             return
@@ -369,42 +367,48 @@ class MidiDestination(Destination):
         )
 
     def send(self, t: float, coeffs: np.ndarray, head: tuple | None) -> None:
-        import mido
+        from devices.midi_host import HostGone
 
         values = cc_values(coeffs, self.limits, self.bits)
         last = self._last
-        ch = self.channel - 1
+        status = 0xB0 | (self.channel - 1)
+        out: list[list[int]] = []
         for i, v in enumerate(values.tolist()):
             if last is not None and last[i] == v:
                 continue
             n = self.first + i
             if self.bits == 14:
-                self._port.send(mido.Message("control_change", channel=ch, control=n, value=v >> 7))
-                self._port.send(mido.Message("control_change", channel=ch, control=n + 32, value=v & 127))
+                out += [[status, n, v >> 7], [status, n + 32, v & 127]]
             else:
-                self._port.send(mido.Message("control_change", channel=ch, control=n, value=v))
+                out.append([status, n, v])
+        if out:
+            try:
+                self._host.notify("send", messages=out)
+            except HostGone as exc:
+                raise DestinationDown(f"{self.spec.text}: {exc}", reopen=True) from None
         self._last = values
 
     def check(self) -> None:
-        if self.virtual or self._probe is None or time.monotonic() < self._next_check:
+        from devices.midi_host import HostError, HostGone
+
+        if self._host is None or time.monotonic() < self._next_check:
             return
         self._next_check = time.monotonic() + RETRY_S
+        if not self._host.alive():
+            raise DestinationDown(f"{self.spec.text}: the MIDI process stopped", reopen=True)
+        if self.virtual:
+            return
         try:
-            names = list(self._probe.get_ports())
-        except Exception:  # noqa: BLE001 - a broken client: the port is as good as gone
+            names = list(self._host.call("ports", api=self.api, kind="out"))
+        except (HostError, HostGone):  # a broken client: the port is as good as gone
             names = []
         if self.port_name not in names:
             raise DestinationDown(f"{self.spec.text}: MIDI port {self.port_name!r} went away", reopen=True)
 
     def close(self) -> None:
-        port, self._port = self._port, None
-        probe, self._probe = self._probe, None
-        if port is not None:
-            with contextlib.suppress(Exception):
-                port.close()
-        if probe is not None:
-            with contextlib.suppress(Exception):
-                probe.delete()
+        host, self._host = self._host, None
+        if host is not None:
+            host.close()
 
 
 DESTINATIONS = {"vmc": VmcDestination, "osc": OscDestination, "midi": MidiDestination}

@@ -14,13 +14,10 @@ import pytest
 
 import devices
 from devices import STATUS, ControlEvent, DeviceError, EventQueue
-from tests.jack import private_jack
+from tests.jack import Sender, private_jack
 
 rtmidi = pytest.importorskip("rtmidi")
 midi = pytest.importorskip("devices.midi")
-
-GAP = 0.0015
-"""Seconds between paced sends."""
 
 _ids = itertools.count()
 
@@ -67,39 +64,6 @@ def jack():
     """A private JACK server for this module (see tests/jack.py); yields its name."""
     with private_jack("facepuppet-test") as name:
         yield name
-
-
-class Sender:
-    """Another JACK client with a virtual MIDI output port that the driver opens by name."""
-
-    def __init__(self, client: str, port: str = "out", connect_to: str | None = None):
-        self.client, self.port = client, port
-        self.out = rtmidi.MidiOut(rtmidi.API_UNIX_JACK, name=client)
-        if connect_to is None:
-            self.out.open_virtual_port(port)
-        else:  # an output port connected to another client's input instead
-            names = self.out.get_ports()
-            assert connect_to in names, names
-            self.out.open_port(names.index(connect_to), port)
-
-    @property
-    def name(self) -> str:
-        return f"{self.client}:{self.port}"
-
-    def send(self, *messages: list[int]) -> list[float]:
-        """Send paced; the monotonic time of each send."""
-        times = []
-        for m in messages:
-            times.append(time.monotonic())
-            self.out.send_message(m)
-            time.sleep(GAP)
-        return times
-
-    def close(self) -> None:
-        if self.out is not None:
-            self.out.close_port()
-            self.out.delete()
-            self.out = None
 
 
 @pytest.fixture
@@ -190,6 +154,8 @@ def test_paced_ccs_and_notes_arrive_with_names_values_and_times(sender, opened):
     dev, events = opened(f"midi://{s.name}?api=jack&profile=none")
     assert dev.status == "open" and dev.port_name == s.name and dev.api == "jack"
     assert events.get(1.0).control == STATUS
+    # not timed: the first message after a new connection waits for JACK's new graph (tens of ms here)
+    exchange(s, events, [cc(8, 1)], [("cc8", 1 / 127)])
     lat = []
     for v in range(0, 128, 8):
         got, sent = exchange(s, events, [cc(7, v)], [("cc7", v / 127)])

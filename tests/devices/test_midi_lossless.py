@@ -32,13 +32,13 @@ import devices
 from devices import STATUS, EventQueue
 from devices.midi_parse import ArrivalClock
 from tests.devices.test_midi_jack import (
-    Sender,
     cc,
     collect,
     exchange,
     jack,  # noqa: F401 - the shared JACK server fixture (the port test uses it)
     wait_status,
 )
+from tests.jack import Sender
 
 rtmidi = pytest.importorskip("rtmidi")
 midi = pytest.importorskip("devices.midi")
@@ -160,12 +160,6 @@ def own_jack(tmp_path, monkeypatch):
         server.stop()
 
 
-def abandon_sender(s: Sender) -> None:
-    """A sender whose server was killed is never closed (libjack may have freed its client: see midi.abandon)."""
-    midi.abandon(s.out)
-    s.out = None
-
-
 # ---- (a) no message lost beside a busy interpreter ----------------------------------------------------------
 class Load:
     """What a frame loop puts beside the driver: an engine thread at 240 Hz that drains the events and does a
@@ -229,14 +223,9 @@ def test_ten_thousand_paced_ccs_beside_a_busy_interpreter_all_arrive_in_order(ow
         assert dev.status == "open"
         time.sleep(0.05)
         events.drain()
-        sent = [0.0] * COUNT
         with Load(events) as load:
             start = time.monotonic()
-            for i in range(COUNT):
-                sent[i] = time.monotonic()
-                s.out.send_message(seq_message(i))
-                if (i + 1) % BATCH == 0:
-                    time.sleep(GAP)
+            sent = s.send_paced([seq_message(i) for i in range(COUNT)], every=BATCH, gap=GAP)
             send_s = time.monotonic() - start
             deadline = time.monotonic() + 5.0
             while sum(e.control != STATUS for _, e in load.got) < COUNT and time.monotonic() < deadline:
@@ -332,7 +321,7 @@ def test_a_jack_server_that_stops_is_a_disconnect_and_its_restart_a_reconnect(ow
             assert wait_status(q, 0.0, timeout=2.0) is not None, d.error
             assert d.status == "disconnected" and "JACK server" in (d.error or ""), d.error
         for old in senders:
-            abandon_sender(old)
+            old.abandon()
         # down: one disconnect, then quiet (the retries open no client and say nothing new)
         assert statuses(named, 0.8) == [] and statuses(virtual, 0.01) == []
         assert dev.status == vdev.status == "disconnected"
@@ -351,5 +340,4 @@ def test_a_jack_server_that_stops_is_a_disconnect_and_its_restart_a_reconnect(ow
         dev.close()
         vdev.close()
         for x in senders:
-            if x.out is not None:
-                x.close()
+            x.close()

@@ -33,7 +33,7 @@ from puppet.export.send import (
 )
 from puppet.export.vmc import OscFrames, VmcFrames, head_quaternion
 from puppet.face.model import FaceModel
-from tests.jack import private_jack
+from tests.jack import Receiver, private_jack
 from tests.osc_receiver import APPLY, OscReceiver
 
 JAW = ARKIT_NAMES.index("JawOpen")
@@ -381,33 +381,24 @@ def test_a_closed_port_is_reported_once_costs_nothing_and_recovers(stage, monkey
 # ---- MIDI through a JACK dummy server -------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def jack():
-    """A private JACK server for this module; yields python-rtmidi."""
-    rtmidi = pytest.importorskip("rtmidi")
-    with private_jack("facepuppet-send"):
-        yield rtmidi
+    """A private JACK server for this module."""
+    pytest.importorskip("rtmidi")
+    with private_jack("facepuppet-send") as name:
+        yield name
 
 
-class MidiIn:
+class MidiIn(Receiver):
     """A JACK MIDI input connected to the sender's virtual port: every CC it gets, by controller number."""
 
-    def __init__(self, rtmidi, port: str):
-        self.rt = rtmidi.MidiIn(rtmidi.API_UNIX_JACK, name=f"fp-recv-{os.getpid()}")
-        names = self.rt.get_ports()
-        assert port in names, names
-        self.messages: list[list[int]] = []
-        self.rt.set_callback(lambda msg, _: self.messages.append(msg[0]))
-        self.rt.open_port(names.index(port))
+    def __init__(self, port: str):
+        super().__init__(f"fp-recv-{os.getpid()}", port)
 
     def state(self) -> dict[tuple[int, int], int]:
         """The last value of each (channel, controller)."""
         out = {}
-        for status, cc, value in (m for m in list(self.messages) if len(m) == 3 and m[0] & 0xF0 == 0xB0):
+        for status, cc, value in (m for m in self.messages() if len(m) == 3 and m[0] & 0xF0 == 0xB0):
             out[status & 0x0F, cc] = value
         return out
-
-    def close(self):
-        self.rt.close_port()
-        self.rt.delete()
 
 
 def _wait_open(s: Sender, timeout: float = 3.0) -> None:
@@ -442,7 +433,7 @@ def test_midi_control_changes_reach_a_jack_port(jack, stage, bits):
     try:
         _wait_open(s)
         assert s.destination.port_name == f"facepuppet:{port}"
-        rx = MidiIn(jack, f"facepuppet:{port}")
+        rx = MidiIn(f"facepuppet:{port}")
         try:
             rng = np.random.default_rng(bits)
             for c in [np.zeros(model.k), *rng.uniform(-3.5, 3.5, size=(6, model.k))]:
