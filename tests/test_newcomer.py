@@ -88,7 +88,11 @@ def test_the_readme_retarget_example_works(home):
 # ---- the mistakes of a first hour ------------------------------------------------------------------------------
 MISTAKES = [
     # what was typed, words the error must contain, words it must not
-    (["perform", "--face", "nosuch.npz", "--headless", "-o", "x.mp4"], ["nosuch.npz", "no such face file"], ["model"]),
+    (
+        ["perform", "--face", "nosuch.npz", "--headless", "-o", "x.mp4"],
+        ["nosuch.npz", "no such face file"],
+        ["model"],
+    ),
     (["record", "--device", "midi://nosuchdevice", "--seconds", "1"], ["midi://nosuchdevice"], ["no mapping"]),
     (["record", "--device", "keyboard://", "--seconds", "1"], ["keyboard", "window", "perform"], []),
     (["perform"], ["no display", "--headless"], []),
