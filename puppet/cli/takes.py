@@ -81,6 +81,8 @@ def cmd_record(args: argparse.Namespace) -> int:
             def on_frame(n: int, _t: float) -> None:
                 if n % every == 0:
                     bar.update(n)
+                    for line in rig.device_news():
+                        con.print(f"warning: {line}", style="yellow", markup=False, soft_wrap=True)
 
             def on_coeffs(t: float, c) -> None:
                 senders.send(t, c)

@@ -88,6 +88,7 @@ class LiveRig:
         self.keep_log = False
         self.last_events: list = []
         self.last_steps: list = []
+        self._said: dict[int, str] = {}
         try:
             for spec in specs:
                 self.devices.append(devices.open_device(spec, self.events, clock, wait=wait))
@@ -135,6 +136,23 @@ class LiveRig:
                     break
             out.append(DeviceStatus(d.name, spec, d.status, d.error, last))
         return out
+
+    def device_news(self) -> list[str]:
+        """One line per device whose connection changed since the last call (the first call: those not open),
+        saying why it went (``midi:x disconnected: MIDI port 'x' went away; waiting for it to come back``) or
+        that it is back: what a recorder without a window tells the performer."""
+        lines = []
+        for d in self.devices:
+            status, before = d.status, self._said.get(id(d), "open")
+            if status == before or status in ("connecting", "closed"):
+                continue
+            self._said[id(d)] = status
+            if status == "open":
+                lines.append(f"{d.spec.text} connected again")
+            else:
+                why = f": {d.error}" if d.error else ""
+                lines.append(f"{d.spec.text} disconnected{why}; waiting for it to come back")
+        return lines
 
     def close(self) -> None:
         for d in self.devices:
