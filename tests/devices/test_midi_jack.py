@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
 import time
 
 import pytest
@@ -214,6 +215,24 @@ def test_disconnect_then_reconnect_when_the_port_comes_back(sender, opened):
     s2 = sender(client)  # a port of the same name comes back
     assert wait_status(events, 1.0, timeout=5.0) is not None and dev.status == "open"  # slow when loaded
     exchange(s2, events, [cc(7, 20), cc(7, 30)], [("cc7", 20 / 127), ("cc7", 30 / 127)])
+
+
+@pytest.mark.parametrize("sig", [signal.SIGSEGV, signal.SIGKILL], ids=["segfault", "killed"])
+def test_a_crash_of_the_midi_process_is_a_disconnect_and_a_fresh_one_reads_on(sender, opened, sig):
+    s = sender()
+    dev, events = opened(f"midi://{s.name}?api=jack&profile=none")
+    assert wait_status(events, 1.0) is not None
+    exchange(s, events, [cc(7, 10)], [("cc7", 10 / 127)])
+    old = dev._host.pid
+    os.kill(old, sig)  # what rtmidi's JACK thread did under load: the process that holds the clients dies
+    assert wait_status(events, 0.0, timeout=2.0) is not None
+    assert "the MIDI process crashed" in (dev.error or ""), dev.error
+    assert signal.Signals(sig).name in dev.error
+    assert wait_status(events, 1.0, timeout=5.0) is not None and dev.status == "open", dev.error
+    assert dev._host.pid != old
+    exchange(s, events, [cc(7, 20), cc(7, 30)], [("cc7", 20 / 127), ("cc7", 30 / 127)])
+    with pytest.raises(ProcessLookupError):  # the crashed one was reaped, not left a zombie
+        os.kill(old, 0)
 
 
 def test_wait_false_connects_when_the_port_appears(sender, opened):
