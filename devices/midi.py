@@ -51,8 +51,8 @@ from .midi_parse import MidiParser
 from .midi_profiles import MidiProfile, find_profile, load_profile
 
 MIDO_BACKEND = "mido.backends.rtmidi"
-"""The mido backend that ``MIDO_BACKEND`` must name (facepuppet reads input through python-rtmidi itself, as
-mido's rtmidi backend does; ``facepuppet --send midi://`` writes through mido)."""
+"""The mido backend that ``MIDO_BACKEND`` must name (facepuppet reads and writes MIDI through python-rtmidi
+itself, as mido's rtmidi backend does, in a MIDI process of its own: :mod:`devices.midi_host`)."""
 
 API_LABELS = {"alsa": "ALSA", "jack": "JACK", "coremidi": "CoreMIDI", "winmm": "WinMM"}
 _ALIASES = {
