@@ -100,9 +100,56 @@ def interleaved_medians(fns: list, repeats: int, block: int = 20) -> list[float]
     return [float(np.median(ts) * 1e6) for ts in times]
 
 
+def breakdown(model: FaceModel, k: int, repeats: int) -> Table:
+    """Where an engine frame's time goes, on engines of their own (the main table's figures are untouched):
+    the events alone written in (the mapping's fast way in, no frame run), the mapping alone, the mapping
+    with the clamp and the float32 copy, the whole frame; what is left is the frame's bookkeeping (the
+    step's checks, the latency record, the calls)."""
+    table = Table(title="where the frame's time goes (median us)")
+    for col in ("controls", "events in", "evaluate", "+ clamp, float32", "engine frame", "rest"):
+        table.add_column(col, justify="right")
+    for n in SIZES:
+        pool = [
+            [ControlEvent("box", f"c{i}", 0.5 + 0.4 * math.sin(f / 60 + i), f / 60) for i in range(n)]
+            for f in range(240)
+        ]
+        engines = [Engine(model, parse_mapping(mapping_text(n, k)), rate=60) for _ in range(2)]
+        for eng in engines:
+            for f in range(3):
+                eng.step(pool[f], f / 60)  # the routes learnt, the state steady
+        feeder, eng = engines
+        st = eng.state
+        lim = eng._limits  # the engine's own (the compiled clamp reads a Limits object's values once)
+        frame = [0, 0]
+
+        def events_in(st=feeder.state, pool=pool, frame=frame):
+            frame[0] += 1
+            st.feed_events_fast(pool[frame[0] % len(pool)])
+
+        def engine_frame(eng=eng, pool=pool, frame=frame):
+            frame[1] += 1
+            eng.step(pool[frame[1] % len(pool)], frame[1] / 60)
+
+        ev_us, val_us, cl_us, fr_us = interleaved_medians(
+            [
+                events_in,
+                lambda st=st: st.values(1 / 60),
+                lambda st=st, lim=lim: st.clamped(1 / 60, lim),
+                engine_frame,
+            ],
+            repeats,
+        )
+        rest = fr_us - ev_us - cl_us
+        table.add_row(str(n), f"{ev_us:.1f}", f"{val_us:.1f}", f"{cl_us:.1f}", f"{fr_us:.1f}", f"{rest:.1f}")
+    return table
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=300, help="timed blocks of 20 frames per function")
+    ap.add_argument(
+        "--no-breakdown", dest="breakdown", action="store_false", help="leave out where the frame's time goes"
+    )
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     k = 20
@@ -147,6 +194,12 @@ def main() -> None:
     for n, e_us, n_us, target, ok in verdicts:
         want = f"at most {target:g} us and faster than naive" if target else "faster than naive"
         print(f"{n:>4} controls: {e_us:.1f} us (naive {n_us:.1f} us), {want}: {'met' if ok else 'not met'}")
+    if args.breakdown:
+        Console().print(breakdown(model, k, max(args.repeats // 2, 1)))
+        print(
+            "events in: the frame's events written into the mapping's inputs alone; + clamp, float32: the mapping"
+        )
+        print("and the clamp; rest: the engine frame less those two (its checks, the latency record, the calls)")
 
 
 if __name__ == "__main__":

@@ -8,9 +8,11 @@ infinite is dropped (counted per device), so the frame is the one the other even
 lives here.
 
 A frame is a few microseconds of Python: events whose controls each drive one plain channel are written straight
-into the mapping's raw values, and the mapping's compiled frame (:mod:`puppet.live.evaluator`) clamps and hands
-out the float32 coefficients itself; the general way (status events, buttons, encoders, controls driving several
-channels, a non-finite value) takes the same events to the same values.
+into the mapping's raw values (by the mapping's steady compiled frame itself, on the scalar path), and the
+mapping's compiled frame (:mod:`puppet.live.evaluator`) clamps and hands out the float32 coefficients itself; the
+general way (status events, buttons, encoders, controls driving several channels, a non-finite value) takes the
+same events to the same values. The frame's events are kept for the latency figures as they were given (a list
+as it is: not to be changed afterwards; any other iterable as a tuple).
 """
 
 from __future__ import annotations
@@ -192,8 +194,9 @@ class Engine:
         """One frame at time ``t``: apply ``events`` (ControlEvent-like: device, control, value, t, kind) in
         order and return the clamped (k,) float32 coefficients. ``now`` is the clock's reading when the frame
         really ran (the latency figures use it; the coefficients never do). Events with a non-finite value are
-        dropped (counted per device in ``stats.nonfinite``), as if they had never been sent."""
-        if type(events) is not tuple:
+        dropped (counted per device in ``stats.nonfinite``), as if they had never been sent. The events are kept
+        for the latency figures: a list or tuple as it is (so not to be changed afterwards), else a copy."""
+        if type(events) is not list and type(events) is not tuple:
             events = tuple(events)
         state = self.state
         stats = self.stats

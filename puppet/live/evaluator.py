@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -195,6 +196,8 @@ class MappingState:
         self._plain: dict[tuple[str, str], object] = {}
         self._fast: dict[str | None, dict[str, int]] = {}
         self._fast_any = self.fast_routes("")  # the one table when no entry filters by device
+        self._fast_ok = not self._device_filters and self.combine != "priority"
+        """Whether frames may take the fast way in (one route table by control name, no touch marks)."""
         self.is_button = [ch.entry.button is not None for ch in chans]
         self.toggle = [ch.entry.button == "toggle" for ch in chans]
         self.pair = [-1] * n
@@ -224,13 +227,22 @@ class MappingState:
                 j = int(np.argmax(np.abs(w)))
                 if w[j] != 0:
                     held[c] = float(current[j] / w[j])
-        self._impl.reset(held)
         self._write = self._make_writer()
-        self.frame_events: Callable | None = (
-            None if self._device_filters or self.combine == "priority" else self._write
-        )
-        """``frame_events(events, limits)``: the fast way in and the clamped frame in one call, or None (see
-        :meth:`_make_writer`)."""
+        self.frame_events: Callable | None = None
+        """``frame_events(events, limits)``: the fast way in and the clamped frame in one call (``limits`` a
+        :class:`Limits`, never None), or None where the fast way in is not taken (see :meth:`_make_writer`):
+        the generated steady frame that takes the events itself while the scalar code runs steady, else the
+        writer."""
+        self._impl.reset(held)
+        self._refresh_fused()
+
+    def _refresh_fused(self) -> None:
+        """Point :attr:`frame_events` at what takes a frame's events now (the paths call this on a switch)."""
+        if not self._fast_ok:
+            self.frame_events = None
+            return
+        fused = self._impl.fused_now()
+        self.frame_events = self._write if fused is None else fused
 
     @property
     def frame(self) -> int:
@@ -371,7 +383,8 @@ class MappingState:
     def _make_writer(self) -> Callable:
         """``write(events, limits)``: :meth:`feed_events_fast` for a mapping with no device filters, then (with
         ``limits``) the clamped frame, in one call: the engine's common frame. Returns None, having changed
-        nothing, when the events need the general way (else True, or the frame's coefficients)."""
+        nothing, when the events need the general way (else True, or the frame's coefficients). A steady
+        scalar frame has this loop written into it (``fstable``), which :attr:`frame_events` then is."""
         raw = self.raw
         routes = self._fast_any
         impl = self._impl
@@ -463,7 +476,7 @@ class _Source:
 
     def __init__(self) -> None:
         self.lines: list[str] = []
-        self.consts: dict[str, float] = {}
+        self.consts: dict[str, object] = {}  # floats, and the float32 packer
 
     def lit(self, x: float) -> str:
         """A float as source text (exact: repr round-trips), or the name of a constant for a non-finite one."""
@@ -503,6 +516,11 @@ class _ScalarFrame:
         self.bounded = bool(np.isfinite(bound).all() and (bound < 1e300).all())
         self._compiled: dict[float, tuple] = {}
         self._code = None
+        self.fstable: Callable | None = None
+        self.want_fstable = st._fast_ok
+        """Whether to generate ``fstable`` (not where the fast way in is not taken, nor for a hybrid that hands
+        a steady state over to the numpy plan)."""
+        self.tight: list[float] = [_INF] * st.k
         self._getstate = None
         self._dt: float | None = None
         self.steady = False
@@ -540,6 +558,7 @@ class _ScalarFrame:
                 self._compiled.clear()
             self._compiled[dt] = got
         self._code = got
+        self.tight = _box_bounds(self, dt)
         self._bind()
 
     def _state(self) -> None:
@@ -557,21 +576,32 @@ class _ScalarFrame:
         }  # fmt: skip
         ns.update(consts)
         exec(code, ns)
-        self.transient, self.stable, self._getstate = ns["_make"](
+        self.transient, self.stable, self.fstable, self._getstate = ns["_make"](
             st.raw, st.pressed, st.latched, st.touched, st._frame, self.X, self.D, self.L, self.PK, self.H,
-            self.LS, [None, True], np.zeros(st.k, _F32),
+            self.LS, np.zeros(st.k, _F32), st._fast_any,
         )  # fmt: skip
         self.run = self.stable if self.steady else self._starting
+        st._refresh_fused()
+
+    def fused_now(self) -> Callable | None:
+        """The generated frame that takes the events itself (``fstable(events, limits)``), once steady."""
+        return self.fstable if self.steady else None
 
     def _boxed(self, limits: Limits) -> bool:
-        """Whether the box can move a steady frame's values: not when each component's bound is inside."""
-        return any(float(b) > v for b, v in zip(self.bound, limits.values, strict=False))
+        """Whether the box can move a steady frame's values: not when each component's bound is inside (the
+        generous bound, or the tight one of :func:`_box_bounds`, which takes the rounding into account: a
+        component on its bound exactly, as a fader onto a component whose limit is its output range)."""
+        values = limits.values
+        return any(float(b) > v for b, v in zip(self.bound, values, strict=False)) and any(
+            b > v for b, v in zip(self.tight, values, strict=False)
+        )
 
     def _ready(self) -> None:
         self.steady = True
         self.run = self.stable
         if self.on_ready is not None:
             self.on_ready()
+        self.st._refresh_fused()
 
     def _starting(self, limits: Limits | None):
         """A start-up frame (then the clamp, as the stable frame does it)."""
@@ -600,14 +630,19 @@ class _ScalarFrame:
         return self._code[2] if self._code else ""
 
 
-def _scalar_source(fr: _ScalarFrame, dt: float) -> tuple[str, dict[str, float]]:
-    """Python source of ``_make(state) -> (transient, stable, getstate)`` for this mapping at period ``dt``,
-    and the named constants it uses.
+def _scalar_source(fr: _ScalarFrame, dt: float) -> tuple[str, dict[str, object]]:
+    """Python source of ``_make(state) -> (transient, stable, fstable, getstate)`` for this mapping at period
+    ``dt``, and the named constants it uses.
 
     Each channel becomes a few lines with its constants written in: the input range and clip, invert, deadzone,
     curve, output range, x/y circle, button envelope, One Euro filter, pick-up; then each component sums (or
     picks) the channels that move it. ``transient()`` checks which channels have a value; ``stable(limits)``
-    assumes they all have and also clamps (``stable(None)``: it does not)."""
+    assumes they all have and also clamps (``stable(None)``: it does not); ``fstable(events, limits)`` is
+    ``stable`` taking the frame's events first, the writer's way (:meth:`MappingState._make_writer`: None,
+    nothing changed, when they need the general way), for the engine (None where the fast way in is not
+    taken: device filters, priority). The clamp reads a Limits object's values into the closure once, leaves
+    the box out where no component can pass its limit (:func:`_box_bounds`) and writes float32 by ``struct``
+    where the moved components lie close together (:func:`_f32_lines`)."""
     st = fr.st
     filt, buttons, pickup = fr.filt, fr.buttons, fr.pickup
     chans = st.chans
@@ -625,13 +660,36 @@ def _scalar_source(fr: _ScalarFrame, dt: float) -> tuple[str, dict[str, float]]:
     moved = [j for j in range(k) if terms_of[j]]
     uses = [sum(1 for j in moved for c, _ in terms_of[j] if c == cc) for cc in range(n)]
 
-    def body(steady: bool) -> None:
+    def body(steady: bool, events: bool = False) -> None:
         w = src
         if cells:
             w(2, "nonlocal " + ", ".join(cells))
-        w(2, "FR[0] += 1")
-        if n:
-            w(2, "".join(f"r{c}, " for c in range(n)) + "_sink = R")
+        if events:  # the writer's loop (MappingState._make_writer) written in: the frame takes its events itself
+            w(2, "SN = R[:]")
+            w(2, "try:")
+            w(3, "for ev in EV:")
+            w(4, 'if ev.kind != "continuous":')
+            w(5, "R[:] = SN")
+            w(5, "return None")
+            w(4, "R[RT[ev.control]] = ev.value")
+            w(2, "except (KeyError, TypeError):")
+            w(3, "R[:] = SN")
+            w(3, "return None")
+            # steady, every channel but the buttons (whose raw slot is never written) holds a finite value, the
+            # spare slot too: a sum that is not finite means a non-finite value among the events (or an overflow)
+            w(2, "".join(f"r{c}, " for c in range(n)) + "_sink, = R")
+            w(2, "gs = " + "".join(f"r{c} + " for c in range(n) if chans[c].entry.button is None) + "_sink")
+            w(2, "if gs - gs != 0.0:")
+            w(3, "for ev in EV:")
+            w(4, "gs = ev.value")
+            w(4, "if gs - gs != 0.0:")
+            w(5, "R[:] = SN")
+            w(5, "return None")
+            w(2, "FR[0] += 1")
+        else:
+            w(2, "FR[0] += 1")
+            if n:
+                w(2, "".join(f"r{c}, " for c in range(n)) + "_sink = R")
         done: set[int] = set()
         for c, ch in enumerate(chans):
             if c in done:
@@ -679,35 +737,47 @@ def _scalar_source(fr: _ScalarFrame, dt: float) -> tuple[str, dict[str, float]]:
             w(2, f"g = {guard}")
             w(2, "if g - g != 0.0:")
             w(3, f"return _slow({listing}, LIM)")
-        w(2, "if LIM is None:")
-        w(3, f"return {listing}")
-        w(2, "rmax = LIM.max_norm")
-        if moved:  # the clamp, as FaceModel.clamp: the box (when it can bite), then the ball
-            w(2, "if LIM is not LB[0]:")
-            w(3, "LB[0] = LIM")
-            w(3, "LB[1] = _boxed(LIM)")
-            w(2, "if LB[1]:")
-            w(3, "lims = LIM.values")
+        if not events:  # the frame that takes its events is the engine's, always clamped
+            w(2, "if LIM is None:")
+            w(3, f"return {listing}")
+        # the clamp, as FaceModel.clamp: the box (when it can bite), then the ball; the limits as the frame reads
+        # them (the moved components' limits and their negations, the radius and its square) are read into the
+        # closure once per Limits object, by _limits
+        w(2, "if LIM is not LB0:")
+        w(3, "_limits(LIM)")
+        if moved:
+            w(2, "if BX:")
             for j in moved:
                 v = name[j]
-                w(3, f"m = lims[{j}]")
-                w(3, f"if {v} < -m:")
-                w(4, f"{v} = -m")
-                w(3, f"if {v} > m:")
-                w(4, f"{v} = m")
+                w(3, f"if {v} < mn{j}:")
+                w(4, f"{v} = mn{j}")
+                w(3, f"if {v} > mx{j}:")
+                w(4, f"{v} = mx{j}")
         # float32 out: the moved components written into a float32 buffer (its others stay zero), then copied
         w(2, "n2 = " + (" + ".join(f"{name[j]} * {name[j]}" for j in moved) or "0.0"))
-        w(2, "if n2 > rmax * rmax:")
-        w(3, "f = rmax / _sqrt(n2)")
-        for j in moved:
-            w(3, f"MV[{j}] = {name[j]} * f")
+        w(2, "if n2 > RR:")
+        w(3, "f = RM / _sqrt(n2)")
+        _f32_lines(src, 3, moved, {j: f"{name[j]} * f" for j in moved})
         w(3, "return B32.copy()")
-        for j in moved:
-            w(2, f"MV[{j}] = {name[j]}")
+        _f32_lines(src, 2, moved, name)
         w(2, "return B32.copy()")
 
-    src(0, "def _make(R, PR, LT, TO, FR, X, D, Lv, PK, H, LS, LB, B32):")
+    src(0, "def _make(R, PR, LT, TO, FR, X, D, Lv, PK, H, LS, B32, RT):")
     src(1, "MV = memoryview(B32)")
+    bounds = [f"mx{j}" for j in moved] + [f"mn{j}" for j in moved]
+    src(1, "LB0 = None")  # the Limits object the closure's limits were read from
+    src(1, "BX = True")  # whether the box can bite
+    src(1, "RM = RR = " + " = ".join(bounds + ["0.0"]))
+    src(1, "def _limits(LIM):")
+    src(2, "nonlocal " + ", ".join(["LB0", "BX", "RM", "RR"] + bounds))
+    src(2, "LB0 = LIM")
+    src(2, "BX = _boxed(LIM)")
+    src(2, "RM = LIM.max_norm")
+    src(2, "RR = RM * RM")
+    src(2, "lims = LIM.values")
+    for j in moved:
+        src(2, f"mx{j} = lims[{j}]")
+        src(2, f"mn{j} = -lims[{j}]")
     if filt:
         src(1, "".join(f"x{c}, " for c in filt) + "= X")
         src(1, "".join(f"d{c}, " for c in filt) + "= D")
@@ -717,11 +787,77 @@ def _scalar_source(fr: _ScalarFrame, dt: float) -> tuple[str, dict[str, float]]:
     body(False)
     src(1, "def stable(LIM):")
     body(True)
+    if fr.want_fstable:  # the stable frame that takes the frame's events itself (MappingState._make_writer)
+        src(1, "def fstable(EV, LIM):")
+        body(True, events=True)
+    else:
+        src(1, "fstable = None")
     src(1, "def getstate():")
     src(2, "return [" + ", ".join(f"x{c}" for c in filt) + "], [" + ", ".join(f"d{c}" for c in filt) + "], [")
     src(3, ", ".join(f"l{c}" for c in buttons) + "]")
-    src(1, "return transient, stable, getstate")
+    src(1, "return transient, stable, fstable, getstate")
     return "\n".join(src.lines) + "\n", src.consts
+
+
+def _box_bounds(fr: _ScalarFrame, dt: float) -> list[float]:
+    """Per component, a bound on the magnitude of a steady frame's value as the generated code computes it,
+    rounding included (infinite where none is worked out): what lets the clamp leave the box out when a
+    component can reach its limit but never pass it.
+
+    A channel's output ``lo + u * span`` (the literals of :func:`_shape_lines`) with ``u`` in [0, 1] lies
+    between ``lo`` and ``lo + span`` as rounded, the rounding being monotonic; ``u`` stays in [0, 1] through
+    the clip, an invert, a square (``expo`` of 2), an s-curve (``p / (p + q)`` with ``q >= 0``) and a button's
+    level, not through a deadzone, other exponents, a points table or a circle, left out. The One Euro step
+    ``x + (o - x) - (o - x) / den`` (as computed: ``o - fl(fl(o - x) / den)``) stays between ``x`` and ``o``
+    when ``den >= tn >= 1 + 1e-9``: the step it takes off ``o`` is at most ``(1 + 2^-53)^2 / tn`` of
+    ``|o - x|``, less than all of it. A component's bound is then its terms' bounds (times their weights)
+    added in the generated code's order, rounding being monotonic; a max or priority pick, the largest."""
+    st = fr.st
+    chans = st.chans
+    chan: list[float] = []
+    for c, ch in enumerate(chans):
+        e = ch.entry
+        ok = e.button is not None or (
+            not e.bipolar
+            and e.deadzone == 0
+            and (e.curve in ("linear", "s-curve") or (e.curve == "expo" and e.expo == 2.0))
+        )
+        if ok and e.smoothing is not None:
+            ok = dt_constants(e.smoothing, dt)[4] >= 1.0 + 1e-9
+        if not ok or st.pair[c] >= 0:
+            chan.append(_INF)
+            continue
+        lo = float(e.output[0])
+        hi = lo + float(e.output[1] - e.output[0])  # as the generated code: lo + u * span at u = 1
+        chan.append(max(abs(lo), abs(hi)))
+    out = []
+    for j in range(st.k):
+        terms = sorted(
+            ((c, float(chans[c].weights[j])) for c in range(st.n) if chans[c].weights[j] != 0),
+            key=lambda cw: chans[cw[0]].index,
+        )
+        b = 0.0
+        for c, wt in terms:
+            t = chan[c] if wt == 1.0 else chan[c] * abs(wt)
+            b = b + t if st.combine == "add" else max(b, t)
+        out.append(b if b == b else _INF)
+    return out
+
+
+def _f32_lines(w: _Source, ind: int, moved: list[int], value: dict[int, str]) -> None:
+    """Write the moved components' values into the float32 buffer ``B32`` (through its memoryview ``MV``): one
+    store each, or, where they lie close together, one ``struct`` pack over their span (the components between
+    them, never moved, written as the zeros they are). Either is a C cast to float32, as ``astype`` does."""
+    if not moved:
+        return
+    lo, hi = moved[0], moved[-1]
+    span = hi - lo + 1
+    if 150 + 13 * span >= 47 * len(moved):  # what each costs, in ns on a 2-core machine: the stores win
+        for j in moved:
+            w(ind, f"MV[{j}] = {value[j]}")
+        return
+    w.consts["_P32"] = struct.Struct(f"{span}f").pack_into
+    w(ind, f"_P32(MV, {4 * lo}, " + ", ".join(value.get(j, "0.0") for j in range(lo, hi + 1)) + ")")
 
 
 def _shape_lines(w: _Source, ch: _Channel, c: int, steady: bool, paired: bool) -> None:
@@ -974,6 +1110,8 @@ class _NumpyFrame:
         self.in_lo1 = np.append(self.in_lo, 0.0)
         self.scale1 = np.append(self.scale, 1.0)
         self.RVb = np.zeros(n + 1)  # the raw values, copied from the list the events land in
+        self.pack = struct.Struct(f"{n + 1}d").pack_into
+        """``pack(RVb, 0, *raw)``: the list's floats into RVb exactly, a few times faster than ``RVb[:] = raw``."""
         self.RV = self.RVb[:n]
         self.RES = np.zeros(k)
         self.T = np.zeros(k)
@@ -1036,6 +1174,9 @@ class _NumpyFrame:
 
     def observed(self) -> np.ndarray | None:
         return None if self.steady and self.plain else self._observed
+
+    def fused_now(self) -> Callable | None:
+        return None  # the writer, then the plan: one call more is nothing next to the plan's calls
 
     def source(self) -> str:
         return self._text
@@ -1146,7 +1287,7 @@ class _NumpyFrame:
         st = self.st
         st._frame[0] += 1
         nf = self.nf
-        self.RVb[:] = st.raw
+        self.pack(self.RVb, 0, *st.raw)
         raw = self.RV
         seen = raw == raw  # not NaN
         is_button = self.is_button
@@ -1227,8 +1368,9 @@ def _numpy_source(p: _NumpyFrame) -> tuple[str, object]:
         "Z0i": "p.Z[0].imag", "Z1i": "p.Z[1].imag", "WC": "p.WC", "A": "p.A", "TN": "p.TN",
         "GC": "p.GC", "WAT": "p.WAT", "RES": "p.RES", "T": "p.T", "F": "p.F", "rdot": "p.RES.dot",
         "tdot": "p.T.dot", "ZERO": "_np.array(0.0)", "ONE": "_np.array(1.0)", "TINY": "_np.array(1e-300)",
+        "PACK": "p.pack",
     }  # fmt: skip
-    body: list[str] = ["FR[0] += 1", "RVb[:] = R"]
+    body: list[str] = ["FR[0] += 1", "PACK(RVb, 0, *R)"]
     w = body.append
     src = "RVb"
     if bool((p.in_lo != 0).any()):
@@ -1357,6 +1499,7 @@ class _HybridFrame:
         self.numpy = _NumpyFrame(st)
         self.numpy.owner = self
         self.scalar.on_ready = self._ready
+        self.scalar.want_fstable = st._fast_ok and not self.numpy.plain
         self.run: Callable = self.scalar.run
         self.on_numpy = False
 
@@ -1375,6 +1518,9 @@ class _HybridFrame:
         self.scalar.set_dt(dt)
         if not self.on_numpy:
             self.run = self.scalar.run
+
+    def fused_now(self) -> Callable | None:
+        return None if self.on_numpy else self.scalar.fused_now()
 
     def _ready(self) -> None:
         """The scalar state became steady: a plain mapping goes over to the numpy plan."""
