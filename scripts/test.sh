@@ -6,7 +6,8 @@ cd "$(dirname "$0")/.."
 
 # xvfb for the real-window tests; Mesa (llvmpipe) for OpenGL through EGL offscreen and GLX in Xvfb
 # jackd2 and libasound2 for MIDI through python-rtmidi on a JACK dummy server
-SYSTEM_PACKAGES=(xvfb xauth libegl1 libegl-mesa0 libgl1 libglx-mesa0 libgl1-mesa-dri jackd2 libasound2)
+# chromium for the three.js playback test (headless, through puppeteer-core from tools/package.json)
+SYSTEM_PACKAGES=(xvfb xauth libegl1 libegl-mesa0 libgl1 libglx-mesa0 libgl1-mesa-dri jackd2 libasound2 chromium)
 
 if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
   missing=()
@@ -33,7 +34,8 @@ if [ "${FACEPUPPET_BLENDER:-1}" != 0 ] && "$PY" -c 'import sys; sys.exit(sys.ver
     echo "bpy could not be installed: the Blender test will skip"
   fi
 fi
-# the Khronos glTF validator, for the .glb export test (Node.js and npm come with the machine)
+# the Khronos glTF validator and three.js with puppeteer-core, for the .glb export tests (Node.js and npm come
+# with the machine)
 if command -v npm >/dev/null 2>&1; then
   npm install --prefix tools --no-package-lock --no-audit --no-fund --silent >/dev/null
 fi
