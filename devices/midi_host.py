@@ -62,6 +62,9 @@ APIS: dict[str, str] = {
 """The ``api=`` names and the rtmidi API each means (``API_UNIX_JACK`` ...)."""
 
 
+_PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
 class HostError(DeviceError):
     """A command the child could not do (no such port, the MIDI API is not there): the child's reason."""
 
@@ -82,6 +85,7 @@ class MidiHost:
         self.born = time.monotonic()
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "devices.midi_host"],
+            cwd=_PACKAGE_ROOT,  # -m looks in the working folder first: this package's, not a user's "devices"
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,  # ALSA and JACK print to fd 2 when their server is missing
