@@ -198,9 +198,14 @@ class MidiHost:
         PortGone when the child saw its port go, HostGone when the child went."""
         with self._lock:
             if not self._pending and not self._gone_event():
-                self._fill(timeout)
-                while self._fill(0.0):
-                    pass
+                try:
+                    self._fill(timeout)
+                    while self._fill(0.0):
+                        pass
+                except HostGone:
+                    if not self._pending:
+                        raise
+                    # what came before the child went is handed on; the next call says it went
             out, self._pending = self._pending, []
             if not out:
                 why = self._gone_event()
