@@ -32,10 +32,12 @@ The child stops on its own when its stdin closes (the parent went away, even by 
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import json
 import os
 import select
+import shlex
 import signal
 import subprocess
 import sys
@@ -62,6 +64,16 @@ APIS: dict[str, str] = {
 """The ``api=`` names and the rtmidi API each means (``API_UNIX_JACK`` ...)."""
 
 
+WRAPPER_ENV, LOG_ENV = "FACEPUPPET_MIDI_HOST_WRAPPER", "FACEPUPPET_MIDI_HOST_LOG"
+"""For taking a crash of the child apart: a command line the child runs under (``gdb -batch -ex run -ex bt
+--args``), and a file its stderr is appended to (with a Python traceback of every thread when it crashes)."""
+
+
+def _debug_log():
+    path = os.environ.get(LOG_ENV)
+    return open(path, "ab") if path else None  # noqa: SIM115 - the child's stderr, for its life
+
+
 _PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -83,16 +95,19 @@ class MidiHost:
 
     def __init__(self, env: dict[str, str] | None = None) -> None:
         self.born = time.monotonic()
+        log = _debug_log()
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "devices.midi_host"],
+            [*shlex.split(os.environ.get(WRAPPER_ENV, "")), sys.executable, "-m", "devices.midi_host"],
             cwd=_PACKAGE_ROOT,  # -m looks in the working folder first: this package's, not a user's "devices"
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,  # ALSA and JACK print to fd 2 when their server is missing
+            stderr=log or subprocess.DEVNULL,  # ALSA and JACK print to fd 2 when a server is missing
             env=env,
             start_new_session=True,  # Ctrl+C in a terminal is the parent's to handle, not a dead MIDI port
             close_fds=True,
         )
+        if log is not None:
+            log.close()  # the child has its own copy
         self._fd = self._proc.stdout.fileno()
         self._buf = b""
         self._lines: list[dict] = []
@@ -255,6 +270,7 @@ class _Child:
         self.output = None
         self.stop = threading.Event()
         self.reader: threading.Thread | None = None
+        self.got: collections.deque = collections.deque()
 
     def emit(self, obj: dict) -> None:
         data = json.dumps(obj, separators=(",", ":")).encode() + b"\n"
@@ -305,11 +321,21 @@ class _Child:
         virtual: str | None = None,
         label: str | None = None,
         poll: float = 0.1,
+        mode: str = "queue",
     ) -> str:
         if self.input is not None:
             raise HostError("an input is open already")
         rt = self.rtmidi.MidiIn(self.api(api), name=client, queue_size_limit=QUEUE_SIZE)
         rt.ignore_types(sysex=True, timing=True, active_sense=True)
+        if mode == "callback":
+            from devices.midi_parse import ArrivalClock
+
+            stamps, got = ArrivalClock(), self.got
+
+            def arrived(message, _data) -> None:
+                got.append([stamps.stamp(message[1], time.monotonic()), message[0]])
+
+            rt.set_callback(arrived)
         name = self._open(rt, port, virtual, label)
         self.input = rt
         self.drop_probes(api)  # the reading client lists the ports now: one client in JACK's graph, not two
@@ -361,7 +387,12 @@ class _Child:
         batch: list[list] = []
         next_check = time.monotonic() + poll
         while not self.stop.is_set():
-            got = rt.get_message()
+            if self.got:  # callback mode: what rtmidi's thread appended
+                while self.got and len(batch) < BATCH:
+                    batch.append(self.got.popleft())
+                got = None
+            else:
+                got = rt.get_message()
             if got is not None:
                 data, delta = got
                 batch.append([stamps.stamp(delta, time.monotonic()), data])
@@ -391,6 +422,10 @@ class _Child:
 def main() -> None:
     """The child's loop: one command a line on stdin, one answer a line on stdout, until stdin closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if os.environ.get(LOG_ENV):
+        import faulthandler
+
+        faulthandler.enable(all_threads=True)
     import rtmidi
 
     child = _Child(rtmidi)
