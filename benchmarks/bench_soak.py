@@ -204,7 +204,9 @@ def main() -> int:
         time.sleep(5.0)
     if bar is not None:
         bar.close()
-    alive = rec.poll() is None and "SIGSEGV" not in (work / "record.log").read_text(errors="replace")
+    said = (work / "record.log").read_text(errors="replace")
+    alive = rec.poll() is None and "Fatal Python error" not in said and "SIGSEGV, Segmentation" not in said
+    midi_crashes = said.count("the MIDI process crashed")
     rec.send_signal(signal.SIGKILL)
     rec.wait()
     killed_after = time.monotonic() - t_start
@@ -253,6 +255,7 @@ def main() -> int:
     print(f"  gaps in the frame clock: {gaps} ({lost_frames} frames missing inside the take)")
     print(f"  events journaled: {json.dumps(by_device)}; sent: MIDI {midi.sent:,}, OSC {flood.sent:,}")
     print(f"  device status changes: {len(status)} ({', '.join(status[:4])}{' ...' if len(status) > 4 else ''})")
+    print(f"  MIDI process crashes (rtmidi's JACK input; each a disconnect it came back from): {midi_crashes}")
     print(
         f"  memory: {at_minute:.0f} MB at one minute, {rss[-1]:.0f} MB at the end, peak {rss.max():.0f} MB: "
         f"growth {growth:+.1f} MB ({growth / hours:+.1f} MB/h); a bare interpreter with numpy: {floor_mb:.0f} MB"
