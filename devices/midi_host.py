@@ -32,7 +32,6 @@ The child stops on its own when its stdin closes (the parent went away, even by 
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import json
 import os
@@ -270,7 +269,6 @@ class _Child:
         self.output = None
         self.stop = threading.Event()
         self.reader: threading.Thread | None = None
-        self.got: collections.deque = collections.deque()
 
     def emit(self, obj: dict) -> None:
         data = json.dumps(obj, separators=(",", ":")).encode() + b"\n"
@@ -321,27 +319,17 @@ class _Child:
         virtual: str | None = None,
         label: str | None = None,
         poll: float = 0.1,
-        mode: str = "queue",
     ) -> str:
         if self.input is not None:
             raise HostError("an input is open already")
         rt = self.rtmidi.MidiIn(self.api(api), name=client, queue_size_limit=QUEUE_SIZE)
         rt.ignore_types(sysex=True, timing=True, active_sense=True)
-        if mode == "callback":
-            from devices.midi_parse import ArrivalClock
-
-            stamps, got = ArrivalClock(), self.got
-
-            def arrived(message, _data) -> None:
-                got.append([stamps.stamp(message[1], time.monotonic()), message[0]])
-
-            rt.set_callback(arrived)
         name = self._open(rt, port, virtual, label)
         self.input = rt
         self.drop_probes(api)  # the reading client lists the ports now: one client in JACK's graph, not two
         watch = None if virtual is not None else port
         self.reader = threading.Thread(
-            target=self._read, args=(rt, watch, poll), name="facepuppet-midi-host-reader", daemon=True
+            target=self._read_or_say, args=(rt, watch, poll), name="facepuppet-midi-host-reader", daemon=True
         )
         self.reader.start()
         return name
@@ -380,6 +368,13 @@ class _Child:
                 client.delete()
 
     # ---- the input's reader ----------------------------------------------------------------------------------
+    def _read_or_say(self, rt, watch: str | None, poll: float) -> None:
+        """The reader; a failure in it is the port gone (the parent reconnects), with the reason."""
+        try:
+            self._read(rt, watch, poll)
+        except Exception as exc:  # noqa: BLE001 - said to the parent, not lost in a dead thread
+            self.emit({"ev": "gone", "why": f"the MIDI reader failed: {type(exc).__name__}: {exc}"})
+
     def _read(self, rt, watch: str | None, poll: float) -> None:
         from devices.midi_parse import ArrivalClock
 
@@ -387,12 +382,7 @@ class _Child:
         batch: list[list] = []
         next_check = time.monotonic() + poll
         while not self.stop.is_set():
-            if self.got:  # callback mode: what rtmidi's thread appended
-                while self.got and len(batch) < BATCH:
-                    batch.append(self.got.popleft())
-                got = None
-            else:
-                got = rt.get_message()
+            got = rt.get_message()
             if got is not None:
                 data, delta = got
                 batch.append([stamps.stamp(delta, time.monotonic()), data])
