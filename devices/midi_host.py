@@ -234,7 +234,7 @@ class MidiHost:
         return None
 
     # ---- ending --------------------------------------------------------------------------------------------
-    def close(self, timeout: float = 1.0) -> None:
+    def close(self, timeout: float = 5.0) -> None:
         """Ask the child to close its clients and exit; kill it when it does not within ``timeout`` seconds."""
         if self._proc.poll() is None and self._gone is None:
             with contextlib.suppress(HostGone, HostError):
