@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import queue
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -54,7 +55,14 @@ class ControlEvent:
         """The event of a :meth:`to_json` record (a flagged non-finite value comes back as NaN or an infinity)."""
         flag = d.get("nonfinite")
         value = float(flag) if flag in ("nan", "inf", "-inf") else float(d["value"])
-        return cls(str(d["device"]), str(d["control"]), value, float(d["t"]), str(d.get("kind", "continuous")))
+        # names interned: a take of millions of events from a few controls holds each name once, not per event
+        return cls(
+            sys.intern(str(d["device"])),
+            sys.intern(str(d["control"])),
+            value,
+            float(d["t"]),
+            sys.intern(str(d.get("kind", "continuous"))),
+        )
 
 
 class EventQueue:

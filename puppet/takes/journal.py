@@ -767,7 +767,6 @@ def recover_journal(path: str | Path) -> tuple[Take, RecoveryReport]:
     last_t = float(take.times[-1]) if take.n_frames else None
     if complete and not report.trailing_bytes and not report.skipped:
         return take, RecoveryReport(str(path), take.n_frames, len(take.events), True, 0, None, last_t)
-    data = path.read_bytes()
     recovery = {
         "frames": report.frames,
         "events": report.events,
@@ -779,6 +778,7 @@ def recover_journal(path: str | Path) -> tuple[Take, RecoveryReport]:
         recovery["skipped"] = [{"byte": at, "bytes": n, "why": why} for at, n, why in report.skipped]
         out = recovered_path(path)
         if not out.exists():
+            data = path.read_bytes()
             close = {
                 "frames": report.frames,
                 "events": report.events,
@@ -788,17 +788,19 @@ def recover_journal(path: str | Path) -> tuple[Take, RecoveryReport]:
                 "recovery": recovery,
             }
             _write_recovered(path, out, data, report, close)
-        again, ok, _ = read_journal(out)
-        if not ok:
-            raise JournalError(out, "the recovered take beside the damaged one does not read back whole")
+            del data
         problem = "; ".join(why for _, _, why in report.skipped[:3]) + (
             f"; {report.problem}" if report.problem else ""
         )
-        return again, RecoveryReport(
-            str(out), again.n_frames, len(again.events), False, report.dropped_bytes, problem, last_t
-        )
+        dropped = report.dropped_bytes
+        del take, report  # not held while the copy is read back: a take of millions of events is big twice
+        again, ok, _ = read_journal(out)
+        if not ok:
+            raise JournalError(out, "the recovered take beside the damaged one does not read back whole")
+        return again, RecoveryReport(str(out), again.n_frames, len(again.events), False, dropped, problem, last_t)
+    valid_bytes, n_frames, problem = report.valid_bytes, take.n_frames, report.problem
     if complete:  # only garbage after a good trailer: cut it off
-        parts: list[bytes | memoryview] = [memoryview(data)[: report.valid_bytes]]
+        tail: list[bytes] = []
     else:
         close = {
             "frames": report.frames,
@@ -808,14 +810,11 @@ def recover_journal(path: str | Path) -> tuple[Take, RecoveryReport]:
             "summary": {},
             "recovery": recovery,
         }
-        parts = [
-            memoryview(data)[: report.valid_bytes],
-            _record(TAG_CLOSE, _json_bytes(close)) + _TRAILER.pack(report.valid_bytes, TRAILER_MAGIC),
-        ]
-    _finish_in_place(path, report.valid_bytes, parts[1:])
+        tail = [_record(TAG_CLOSE, _json_bytes(close)) + _TRAILER.pack(valid_bytes, TRAILER_MAGIC)]
+    dropped = report.dropped_bytes
+    del take, report  # not held while the finished take is read back: a take of millions of events is big twice
+    _finish_in_place(path, valid_bytes, tail)
     again, ok, _ = read_journal(path)
-    if not ok or again.n_frames != take.n_frames:  # pragma: no cover - a failing disk
+    if not ok or again.n_frames != n_frames:  # pragma: no cover - a failing disk
         raise JournalError(path, "the recovered take did not read back whole")
-    return again, RecoveryReport(
-        str(path), again.n_frames, len(again.events), False, report.dropped_bytes, report.problem, last_t
-    )
+    return again, RecoveryReport(str(path), again.n_frames, len(again.events), False, dropped, problem, last_t)
