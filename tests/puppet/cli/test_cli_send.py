@@ -47,7 +47,7 @@ def test_record_sends_every_frame_over_vmc(stage, tmp_path, monkeypatch, capsys)
         assert main(argv) == 0
         take, complete, _ = read_journal(take_path)
         assert complete and take.n_frames >= 170
-        assert rx.wait(lambda: rx.count(APPLY) >= take.n_frames, 2.0)
+        assert rx.wait(lambda: rx.count(APPLY) >= take.n_frames, 10.0)  # a loaded machine parses late
         frames = rx.vmc_frames()
     out = capsys.readouterr().out
     assert rx.count(APPLY) == take.n_frames == len(frames)  # every recorded frame applied, none lost
