@@ -5,6 +5,7 @@ specs as one-line errors."""
 from __future__ import annotations
 
 import os
+import re
 import socket
 import threading
 import time
@@ -47,22 +48,28 @@ def test_record_sends_every_frame_over_vmc(stage, tmp_path, monkeypatch, capsys)
         assert main(argv) == 0
         take, complete, _ = read_journal(take_path)
         assert complete and take.n_frames >= 170
-        assert rx.wait(lambda: rx.count(APPLY) >= take.n_frames, 10.0)  # a loaded machine parses late
+        out = capsys.readouterr().out
+        # a frame the sender could not keep up with is dropped and counted (its queue holds 8), never lost silently
+        said = re.search(rf"sent: vmc://127\.0\.0\.1:{rx.port}: (\d+) frames sent(?:, (\d+) dropped)?", out)
+        assert said is not None, out
+        sent, dropped = int(said[1]), int(said[2] or 0)
+        assert sent + dropped == take.n_frames and dropped <= take.n_frames // 20, out
+        assert rx.wait(lambda: rx.count(APPLY) >= sent, 10.0)  # a loaded machine parses late
         frames = rx.vmc_frames()
-    out = capsys.readouterr().out
-    assert rx.count(APPLY) == take.n_frames == len(frames)  # every recorded frame applied, none lost
-    assert rx.datagrams == take.n_frames
+    assert rx.count(APPLY) == sent == len(frames) == rx.datagrams  # every frame sent arrived and was applied
     model = stage.model
     assert take.metadata["model_sha256"] == model.hash()
-    want = model.rig_weights(take.coeffs.astype(np.float64)) @ arkit_matrix(model)
+    stamps = np.array([f["_t"] for f in frames])
+    at = np.abs(take.times[None, :] - stamps[:, None]).argmin(axis=1)  # each frame's own take frame
+    np.testing.assert_allclose(take.times[at], stamps, atol=1e-5)
+    assert np.all(np.diff(at) > 0)  # in order, none twice
+    want = model.rig_weights(take.coeffs[at].astype(np.float64)) @ arkit_matrix(model)
     got = np.array([[f[n] for n in ARKIT_NAMES] for f in frames])
     assert got.min() >= 0.0 and got.max() <= 1.0
     jaw = got[:, JAW]
     assert jaw.std() > 0.01 and np.corrcoef(jaw, want[:, JAW])[0, 1] > 0.99
     np.testing.assert_allclose(got, want, atol=1e-5)  # the take's own frames, through the model
-    np.testing.assert_allclose([f["_t"] for f in frames], take.times, atol=1e-5)
     assert out.count("warning: ") == 1 and f"vmc://127.0.0.1:{closed}: nothing is listening" in out
-    assert f"sent: vmc://127.0.0.1:{rx.port}: {take.n_frames} frames sent" in out
 
 
 @pytest.mark.system
