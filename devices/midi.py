@@ -321,7 +321,7 @@ class MidiInput(Device):
             try:
                 server = self._server_for(api)
                 self._call(server, "open_in", api=api, client=VIRTUAL_CLIENT, virtual=self.query)
-            except (DeviceError, HostError) as exc:
+            except DeviceError as exc:  # HostError (the child's reason) among them
                 self._drop_host(kill=True)  # a half-opened client is not reused
                 problems.append(f"{API_LABELS[api]}: {exc}")
                 continue

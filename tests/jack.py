@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -115,13 +114,3 @@ class Receiver:
 
     def close(self) -> None:
         self.host.close()
-
-
-def wait_until(check, timeout: float = 2.0, step: float = 0.005) -> bool:
-    """Whether ``check()`` came true within ``timeout`` seconds."""
-    deadline = time.monotonic() + timeout
-    while not check():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(step)
-    return True
