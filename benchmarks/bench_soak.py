@@ -148,7 +148,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=30.0, help="how long to record (default 30)")
     ap.add_argument("--replug", type=float, default=60.0, help="seconds between MIDI unplugs (default 60)")
-    ap.add_argument("--keep", metavar="DIR", help="keep the take and its exports in DIR")
+    ap.add_argument("--keep", metavar="DIR", help="keep the take, its exports and memory.csv in DIR")
     ap.add_argument("--no-flood", action="store_true", help="leave out the OSC flood")
     ap.add_argument("--no-midi", action="store_true", help="leave out the MIDI device")
     ap.add_argument("--gdb", action="store_true", help="run the recorder under gdb (a backtrace if it crashes)")
@@ -243,6 +243,9 @@ def main() -> int:
     ex = facepuppet("export", str(path), "--to", str(work / "soak.csv"))
     rows = len((work / "soak.csv").read_text().splitlines()) - 1 if ex.returncode == 0 else -1
 
+    with open(work / "memory.csv", "w", encoding="utf-8") as f:
+        f.write("elapsed_s,rss_mb\n")
+        f.writelines(f"{e:.1f},{s:.1f}\n" for e, s in samples)
     rss = np.array([s for _, s in samples if np.isfinite(s)])
     at_minute = next((s for e, s in samples if e >= 60), rss[0] if len(rss) else float("nan"))
     hours = max(killed_after - 60, 1) / 3600
