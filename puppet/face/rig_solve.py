@@ -16,10 +16,16 @@ then takes a :class:`~puppet.capture.capture.Capture` to a :class:`SolveResult`:
    the last step or frame. Markers missing in a frame (NaN) drop out of that frame's system; a frame left with
    fewer than 4 has no answer (NaN).
 
-The Tikhonov term ``lambda |w|^2`` (:data:`REGULARISATION`, in the rig's units squared) costs a unit weight as much
-as a 0.1 mm error in one coordinate of one marker: negligible for a shape that moves the markers by millimetres,
-but it settles shapes the markers barely see (or do not see at all: their weight stays 0) and keeps near-duplicate
-shapes from fighting with large opposite weights.
+The Tikhonov term ``lambda |w|^2`` (rig units squared) follows the capture's own noise: before the solve, a pilot
+solve of up to :data:`SCALE_FRAMES` frames at the ceiling :data:`REGULARISATION` measures the mean squared residual
+per coordinate, and lambda is that variance (a unit weight costs as much as one coordinate's noise: the MAP
+estimate under a prior of unit spread on each weight), clipped to [:data:`REGULARISATION_FLOOR`,
+:data:`REGULARISATION`]. A capture the rig explains to a micrometre (an optical capture of a rig-driven face, a
+synthetic one) is then solved almost exactly, so shapes the markers see only faintly or nearly as other shapes do
+still come back; a noisy one (landmarks tracked in video, a face unlike the rig's) keeps the ceiling, which costs a
+unit weight as much as a 0.1 mm error: negligible for a shape that moves the markers by millimetres, but it
+settles shapes the markers barely see (or do not see at all: their weight stays 0) and keeps near-duplicate shapes
+from fighting with large opposite weights. A ``regularisation`` given to :class:`RigSolver` is used as it is.
 
 What a marker set can tell apart is limited: a shape that moves none of the markers (the pupils) cannot be
 recovered at all; one that moves them by a fraction of a millimetre (the eye-look shapes, which move only the
@@ -44,8 +50,12 @@ from puppet.capture.weights import WeightCapture
 from puppet.face.rig import FaceRig, RigError, load_rig
 
 REGULARISATION = 1e-4
-"""Tikhonov weight lambda (rig units squared: cm^2 for the ICT head); a unit weight costs as much as a 0.1 mm error
-in one coordinate of one marker."""
+"""The most Tikhonov weight lambda (rig units squared: cm^2 for the ICT head) that the noise-following choice
+takes: a unit weight costs as much as a 0.1 mm error in one coordinate of one marker."""
+
+REGULARISATION_FLOOR = 1e-9
+"""The least lambda the noise-following choice takes (a capture with no noise at all): keeps the reduced normal
+matrix positive definite where a shape moves no marker."""
 
 SCALE_FRAMES = 32
 """Frames (spread evenly over the capture) solved with a free scale to fix the capture's one scale."""
@@ -296,24 +306,25 @@ class RigSolver:
     """Solve captures onto ``rig`` through ``marker_vertices`` (capture marker name -> rig vertex), precomputed
     once: the basis at the markers ``A`` (3M x R, float64), the normal matrix ``A^T A``, the neutral there and
     each marker's rigidity (how little the shapes move it: the weight of its pull on a frame's first alignment).
-    ``regularisation`` is the Tikhonov weight lambda (see :data:`REGULARISATION`). ``bounded_solver`` is the inner
+    ``regularisation`` is the Tikhonov weight lambda; None (the default) picks it per capture from the capture's
+    noise (see the module docstring). ``bounded_solver`` is the inner
     solver, :func:`box_qp` (a subclass may swap it, as the benchmark does to time scipy's in its place)."""
 
     bounded_solver = staticmethod(box_qp)
 
     def __init__(
-        self, rig: FaceRig, marker_vertices: Mapping[str, int], regularisation: float = REGULARISATION
+        self, rig: FaceRig, marker_vertices: Mapping[str, int], regularisation: float | None = None
     ) -> None:
         if len(marker_vertices) < 4:
             raise RigError(f"need at least 4 markers to solve onto the rig, got {len(marker_vertices)}")
         if rig.units not in _MM_PER:
             raise RigError(f"rig units {rig.units!r} are not a length unit", file=rig.source)
-        if not regularisation > 0:
+        if regularisation is not None and not (regularisation > 0 and math.isfinite(regularisation)):
             raise RigError(f"the regularisation must be positive, got {regularisation}")
         self.rig = rig
         self.marker_names = [str(n) for n in marker_vertices]
         self.vertices = np.array([int(v) for v in marker_vertices.values()], dtype=np.int64)
-        self.regularisation = float(regularisation)
+        self.regularisation = None if regularisation is None else float(regularisation)
         self.mm_per_unit = _MM_PER[rig.units]
         self.A = rig.basis(self.vertices).astype(np.float64).T.copy()  # (3M, R)
         self.neutral = rig.neutral[self.vertices].astype(np.float64)  # (M, 3)
@@ -323,7 +334,19 @@ class RigSolver:
         centred = self.neutral - self.neutral.mean(axis=0)
         self._reach = float(np.sqrt((centred**2).sum(axis=1)).max())  # the longest lever arm of a rotation
         self._stop = STOP / self.mm_per_unit
+        self._lam = REGULARISATION if regularisation is None else float(regularisation)
         self._full = self._system(np.ones(self.n_markers, dtype=bool))
+
+    @property
+    def lam(self) -> float:
+        """The Tikhonov weight the next frame is solved with (the last capture's choice when it is automatic)."""
+        return self._lam
+
+    def _use(self, lam: float) -> None:
+        """Solve the next frames with Tikhonov weight ``lam``."""
+        if lam != self._lam:
+            self._lam = float(lam)
+            self._full = self._system(np.ones(self.n_markers, dtype=bool))
 
     @property
     def n_markers(self) -> int:
@@ -338,7 +361,7 @@ class RigSolver:
             A=A,
             At=np.ascontiguousarray(A.T),
             B=np.einsum("mir,kij->jrmk", A3, _SKEW_BASIS).reshape(3 * r, -1).copy(),
-            normal_lam=normal + self.regularisation * np.eye(r),
+            normal_lam=normal + self._lam * np.eye(r),
             At_sum=-A3.sum(axis=0).T,
             neutral=self.neutral[valid],
         )
@@ -473,23 +496,44 @@ class RigSolver:
         if not np.sum(xs * xs) > 0:
             raise RigError("the capture's markers all coincide: cannot place it on the rig")
         s0 = float(sv.sum() / np.sum(xs * xs))  # the Umeyama scale (a reflection would only lower it)
-        picks = np.unique(np.linspace(0, capture.n_frames - 1, min(SCALE_FRAMES, capture.n_frames)).astype(int))
-        rots, shifts = self.initial_poses(frames[picks], s0)
-        scales = [
-            self.solve_frame(frames[i], s0, pose=(rots[j], shifts[j]), free_scale=True)[3]
+        scales, _ = self._pilot(frames, s0, free_scale=True)
+        scales = scales[np.isfinite(scales) & (scales > 0)]
+        return float(np.median(scales)) if scales.size else s0
+
+    def _pilot(self, frames: np.ndarray, scale: float, free_scale: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Solve up to :data:`SCALE_FRAMES` frames spread evenly over ``frames`` (N, M, 3) on their own: each
+        one's scale and the residuals (rig units, NaN where missing), for the scale and the noise estimates."""
+        n = len(frames)
+        picks = np.unique(np.linspace(0, n - 1, min(SCALE_FRAMES, n)).astype(int))
+        rots, shifts = self.initial_poses(frames[picks], scale)
+        out = [
+            self.solve_frame(frames[i], scale, pose=(rots[j], shifts[j]), free_scale=free_scale)
             for j, i in enumerate(picks)
         ]
-        scales = [s for s in scales if np.isfinite(s) and s > 0]
-        return float(np.median(scales)) if scales else s0
+        return np.array([o[3] for o in out], dtype=np.float64), np.array([o[4] for o in out])
+
+    def noise_lambda(self, frames: np.ndarray, scale: float) -> float:
+        """The Tikhonov weight for these frames (N, M, 3, capture units) at ``scale``: the mean squared residual
+        per coordinate of a pilot solve at the ceiling, clipped to [REGULARISATION_FLOOR, REGULARISATION]."""
+        self._use(REGULARISATION)
+        _, res = self._pilot(frames, scale, free_scale=False)
+        res = res[np.isfinite(res)]
+        if not res.size:
+            return REGULARISATION
+        variance = float(np.mean(res * res)) / 3.0
+        return min(max(variance, REGULARISATION_FLOOR), REGULARISATION)
 
     def solve(self, capture: Capture, units_scale: float | None = None) -> SolveResult:
         """Solve every frame of ``capture`` (see the module docstring). ``units_scale`` fixes the scale (rig
         units per capture unit, e.g. 0.1 for a capture in mm of a face the rig's size); None estimates it."""
         cols = self._columns(capture)
         frames = capture.frames[:, cols]
+        if self.regularisation is None:
+            self._use(REGULARISATION)
         scale = float(units_scale) if units_scale is not None else self.estimate_scale(capture)
         if not (np.isfinite(scale) and scale > 0):
             raise RigError(f"the capture-to-rig scale must be positive, got {scale}")
+        self._use(self.noise_lambda(frames, scale) if self.regularisation is None else self.regularisation)
         nf, r, m = capture.n_frames, self.rig.n_shapes, self.n_markers
         weights = np.full((nf, r), np.nan)
         rotations = np.full((nf, 3, 3), np.nan)
@@ -524,7 +568,11 @@ class RigSolver:
             units=capture.units,
             source=capture.source,
             solves=solves,
-            meta={"regularisation": self.regularisation, "units_scale_given": units_scale is not None},
+            meta={
+                "regularisation": self._lam,
+                "regularisation_chosen": self.regularisation is None,
+                "units_scale_given": units_scale is not None,
+            },
         )
 
     # ---------------------------------------------------------------------------------------- observability

@@ -22,7 +22,14 @@ from puppet.face.rig import (
     load_rig,
     markers_json,
 )
-from puppet.face.rig_solve import RigSolver, SolveResult, box_qp, capture_correspondence, solve_capture
+from puppet.face.rig_solve import (
+    REGULARISATION,
+    RigSolver,
+    SolveResult,
+    box_qp,
+    capture_correspondence,
+    solve_capture,
+)
 from puppet.resources import data_path
 from tests.shared_data import MEDIAPIPE, SHARED_DATA
 
@@ -294,12 +301,33 @@ def test_a_capture_made_from_the_rig_solves_back(rig, marker_set):
     # the rig's markers are where the capture put them ...
     fitted = rig.geometry(result.weights)[:, solver.vertices].astype(np.float64)
     assert np.abs(fitted - at_markers).max() * 10.0 < 0.1
-    # ... and every shape the markers see is recovered; the pupils, which move none, stay at 0
-    well = seen >= SEEN_WELL_MM
-    assert well.sum() == 57 - len(POORLY_SEEN[marker_set])
-    assert np.abs(result.weights - W)[:, well].max() < 0.02
-    assert np.abs(result.column("PupilDilate_L")).max() < 1e-9
+    # ... and every weight comes back, the faintly seen shapes too (the eye-look shapes move only the lids,
+    # cheekRaiser and cheekSquint move the cheeks almost alike): the capture has no noise, so the solve picks a
+    # tiny regularisation. Only the pupils, which move no vertex of the skin, cannot: they stay at 0
+    assert result.meta["regularisation_chosen"] and result.meta["regularisation"] < 1e-6
+    assert (seen >= SEEN_WELL_MM).sum() == 57 - len(POORLY_SEEN[marker_set])
+    skin = [j for j, n in enumerate(rig.names) if not n.startswith("PupilDilate")]
+    assert np.abs(result.weights - W)[:, skin].max() < 0.02
+    assert np.abs(result.column("PupilDilate_L")).max() < 1e-6
     assert result.weights.min() >= 0 and result.weights.max() <= 1
+
+
+def test_the_regularisation_follows_the_captures_noise(rig):
+    markers = rig.markers("layout39")
+    W, _, capture = _synthetic(rig, markers, 24, seed=3)
+    rng = np.random.default_rng(3)
+    lams, errors = [], []
+    for noise_mm in (0.0, 0.02, 0.3):
+        noisy = capture.copy(frames=capture.frames + rng.normal(size=capture.frames.shape) * noise_mm)
+        result = RigSolver(rig, markers).solve(noisy, units_scale=0.1)
+        lams.append(result.meta["regularisation"])
+        errors.append(np.abs(result.weights - W).mean())
+    assert lams[0] < lams[1] < lams[2] == REGULARISATION  # noisier, more regularised, up to the ceiling
+    assert lams[1] == pytest.approx((0.002) ** 2, rel=0.6)  # about the noise's variance (cm^2)
+    assert errors[0] < errors[1] < errors[2]
+    fixed = RigSolver(rig, markers, regularisation=1e-3).solve(capture, units_scale=0.1)
+    assert fixed.meta["regularisation"] == 1e-3 and not fixed.meta["regularisation_chosen"]
+    assert np.abs(fixed.weights - W).max() > 0.02  # a large fixed one shrinks the faint shapes
 
 
 @pytest.mark.parametrize("marker_set", ["layout39", "ibug68"])
