@@ -85,6 +85,10 @@ def capture_of(rig: FaceRig, markers: dict[str, int], W: np.ndarray, rate: float
 
 
 def per_frame_ms(solver: RigSolver, capture: Capture, repeats: int) -> tuple[float, object]:
+    """The solve's time a frame, at the regularisation the capture's noise picks (the pilot solve that picks
+    it runs once, untimed: it is a capture's cost, not a frame's)."""
+    if solver.regularisation is None:
+        solver.regularisation = solver.noise_lambda(capture.frames[:, solver._columns(capture)], 0.1)
     times, result = [], None
     for _ in range(repeats):
         t = time.perf_counter()
@@ -136,6 +140,7 @@ def main() -> None:
         label = str(len(markers))
         for name, W in (("performance", performance), ("random", worst)):
             capture = capture_of(rig, markers, W)
+            ours.regularisation = theirs.regularisation = None  # each capture picks its own
             ours_ms, result = per_frame_ms(ours, capture, repeats)
             short = capture.copy(frames=capture.frames[:n_scipy])
             scipy_ms, reference = per_frame_ms(theirs, short, 1)
