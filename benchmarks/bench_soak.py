@@ -140,6 +140,29 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+def plot_memory(samples: list[tuple[float, float]], path: Path, replugs: int) -> None:
+    """The recorder's resident memory over the soak as a picture (skipped without matplotlib)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    t = np.array([e for e, _ in samples]) / 60.0
+    mb = np.array([m for _, m in samples])
+    fig, ax = plt.subplots(figsize=(7, 2.6), dpi=100)
+    ax.plot(t, mb, color="#c0504d", lw=1.5)
+    ax.set_xlabel("minutes into the take")
+    ax.set_ylabel("recorder RSS (MB)")
+    ax.set_ylim(0, max(float(np.nanmax(mb)) * 1.25, 1.0) if len(mb) else 1.0)
+    ax.set_title(f"facepuppet record at {RATE:g} Hz: MIDI replugged {replugs} times, OSC flood", fontsize=10)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def facepuppet(*args: str, **kw) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "puppet.cli", *args], capture_output=True, text=True, **kw)
 
@@ -246,6 +269,7 @@ def main() -> int:
     with open(work / "memory.csv", "w", encoding="utf-8") as f:
         f.write("elapsed_s,rss_mb\n")
         f.writelines(f"{e:.1f},{s:.1f}\n" for e, s in samples)
+    plot_memory(samples, work / "memory.png", midi.replugs)
     rss = np.array([s for _, s in samples if np.isfinite(s)])
     at_minute = next((s for e, s in samples if e >= 60), rss[0] if len(rss) else float("nan"))
     hours = max(killed_after - 60, 1) / 3600
