@@ -389,12 +389,16 @@ def _perform_headless_live(args: argparse.Namespace) -> int:
         slate=None, library=args.library, scene="1", shot="1", notes="perform --headless", model=args.model,
         capture=args.capture, format=args.format, send=args.send,
     )  # fmt: skip
+    from puppet.cli.takes import _record_model
+
+    record.loaded_model = _record_model(record)  # opened once, for the take and its video
     rc = cmd_record(record)
     if rc != 0 or not Path(take).exists():
         return rc
     export = argparse.Namespace(
         take=str(take), to=str(out), model=args.model, capture=args.capture, format=args.format, face=face,
         fps=args.fps, single=False, levels=args.levels, size=args.size, dialect=None,
+        loaded_model=record.loaded_model,
     )  # fmt: skip
     return cmd_export(export)
 

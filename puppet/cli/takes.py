@@ -13,6 +13,9 @@ def _record_model(args: argparse.Namespace):
     """The face model a recording is made with: --model, else the one fitted from --capture (or the default)."""
     from puppet.face.model import FaceModel
 
+    loaded = getattr(args, "loaded_model", None)  # a caller that has it already (perform --headless --device)
+    if loaded is not None:
+        return loaded
     if args.model:
         return FaceModel.load(args.model, orthonormal=True)
     args.face = None
@@ -269,7 +272,10 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise UsageError(f"{args.take}: no such take")
     take = load_take(args.take)
     # the model it was recorded with
-    if args.model:
+    model = getattr(args, "loaded_model", None)  # the model the caller recorded with, already open
+    if model is not None:
+        pass
+    elif args.model:
         model = FaceModel.load(args.model, orthonormal=True)
     else:
         model = open_stage(getattr(args, "capture", None), capture_format=getattr(args, "format", None)).model
