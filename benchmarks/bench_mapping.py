@@ -4,8 +4,10 @@ Run from the repository root: ``python benchmarks/bench_mapping.py [--repeats N]
 controls (each with a curve and One Euro smoothing, as a real fader box), it times one frame of the engine: take
 the frame's events (one per control), evaluate the mapping, clamp, hand out float32 coefficients. The reference is
 the same transform written as naive per-control Python objects fed the same events, timed interleaved with the
-engine so that both see the same load. The path column says how the mapping was compiled (generated scalar
-Python up to 32 channels; above, "hybrid": that code until the state is steady, then the numpy plan). Targets:
+engine so that both see the same load. The path column says how the mapping was compiled: generated scalar
+Python whose steady frame runs compiled, "(C)", where the install built puppet/live/_frame.c; the "Python alone"
+column times the same engine without it (scalar Python up to 32 channels; above, "hybrid": that code until the
+state is steady, then the numpy plan), which gives the same values bit for bit. Targets:
 8 controls at most 8 us, 64 at most 25 us, 256 at most 80 us, and faster than the naive reference at every size.
 """
 
@@ -101,46 +103,34 @@ def interleaved_medians(fns: list, repeats: int, block: int = 20) -> list[float]
 
 
 def breakdown(model: FaceModel, k: int, repeats: int) -> Table:
-    """Where an engine frame's time goes, on engines of their own (the main table's figures are untouched):
-    the events alone written in (the mapping's fast way in, no frame run), the mapping alone, the mapping
-    with the clamp and the float32 copy, the whole frame; what is left is the frame's bookkeeping (the
-    step's checks, the latency record, the calls)."""
+    """Where an engine frame's time goes, on an engine of its own (the main table's figures are untouched): the
+    mapping alone, the mapping with the clamp and the float32 copy, the whole frame; what is left is taking
+    the frame's events and the frame's bookkeeping (the step's checks, the latency record, the calls). The
+    compiled frame takes the events and runs in one call, so the two are not timed apart."""
     table = Table(title="where the frame's time goes (median us)")
-    for col in ("controls", "events in", "evaluate", "+ clamp, float32", "engine frame", "rest"):
+    for col in ("controls", "evaluate", "+ clamp, float32", "engine frame", "the events and the rest"):
         table.add_column(col, justify="right")
     for n in SIZES:
         pool = [
             [ControlEvent("box", f"c{i}", 0.5 + 0.4 * math.sin(f / 60 + i), f / 60) for i in range(n)]
             for f in range(240)
         ]
-        engines = [Engine(model, parse_mapping(mapping_text(n, k)), rate=60) for _ in range(2)]
-        for eng in engines:
-            for f in range(3):
-                eng.step(pool[f], f / 60)  # the routes learnt, the state steady
-        feeder, eng = engines
+        eng = Engine(model, parse_mapping(mapping_text(n, k)), rate=60)
+        for f in range(3):
+            eng.step(pool[f], f / 60)  # the routes learnt, the state steady
         st = eng.state
         lim = eng._limits  # the engine's own (the compiled clamp reads a Limits object's values once)
-        frame = [0, 0]
-
-        def events_in(st=feeder.state, pool=pool, frame=frame):
-            frame[0] += 1
-            st.feed_events_fast(pool[frame[0] % len(pool)])
+        frame = [0]
 
         def engine_frame(eng=eng, pool=pool, frame=frame):
-            frame[1] += 1
-            eng.step(pool[frame[1] % len(pool)], frame[1] / 60)
+            frame[0] += 1
+            eng.step(pool[frame[0] % len(pool)], frame[0] / 60)
 
-        ev_us, val_us, cl_us, fr_us = interleaved_medians(
-            [
-                events_in,
-                lambda st=st: st.values(1 / 60),
-                lambda st=st, lim=lim: st.clamped(1 / 60, lim),
-                engine_frame,
-            ],
+        val_us, cl_us, fr_us = interleaved_medians(
+            [lambda st=st: st.values(1 / 60), lambda st=st, lim=lim: st.clamped(1 / 60, lim), engine_frame],
             repeats,
         )
-        rest = fr_us - ev_us - cl_us
-        table.add_row(str(n), f"{ev_us:.1f}", f"{val_us:.1f}", f"{cl_us:.1f}", f"{fr_us:.1f}", f"{rest:.1f}")
+        table.add_row(str(n), f"{val_us:.1f}", f"{cl_us:.1f}", f"{fr_us:.1f}", f"{fr_us - cl_us:.1f}")
     return table
 
 
@@ -156,50 +146,65 @@ def main() -> None:
     X = rng.standard_normal((400, k)) @ rng.standard_normal((k, 117))
     model = FaceModel.fit(X, k=k)
     table = Table(title="one engine frame: take the frame's events, evaluate the mapping, clamp (median us)")
-    for col in ("controls", "path", "evaluate", "engine frame", "naive Python", "naive / engine", "target"):
+    cols = (
+        "controls",
+        "path",
+        "evaluate",
+        "engine frame",
+        "Python alone",
+        "naive Python",
+        "naive / engine",
+        "target",
+    )
+    for col in cols:
         table.add_column(col, justify="right")
     verdicts = []
     for n in SIZES:
         eng = Engine(model, parse_mapping(mapping_text(n, k)), rate=60)
+        plain = Engine(model, parse_mapping(mapping_text(n, k)), rate=60, native=False)
         naive = NaiveEngine(n, k, model)
         # the events are made by the device threads, not the frame loop: build them beforehand
         pool = [
             [ControlEvent("box", f"c{i}", 0.5 + 0.4 * math.sin(f / 60 + i), f / 60) for i in range(n)]
             for f in range(240)
         ]
-        frame = [0, 0]
+        frame = [0, 0, 0]
 
         def engine_frame(eng=eng, pool=pool, frame=frame):
             frame[0] += 1
             eng.step(pool[frame[0] % len(pool)], frame[0] / 60)
+
+        def plain_frame(eng=plain, pool=pool, frame=frame):
+            frame[2] += 1
+            eng.step(pool[frame[2] % len(pool)], frame[2] / 60)
 
         def naive_frame(naive=naive, pool=pool, frame=frame):
             frame[1] += 1
             naive.step(pool[frame[1] % len(pool)], 1 / 60)
 
         st = eng.state
-        e_us, n_us, ev_us = interleaved_medians(
-            [engine_frame, naive_frame, lambda st=st: st.values(1 / 60)], args.repeats
+        e_us, p_us, n_us, ev_us = interleaved_medians(
+            [engine_frame, plain_frame, naive_frame, lambda st=st: st.values(1 / 60)], args.repeats
         )
         target = TARGETS_US.get(n)
         ok = e_us < n_us and (target is None or e_us <= target)
         verdicts.append((n, e_us, n_us, target, ok))
         table.add_row(
-            str(n), st.path, f"{ev_us:.1f}", f"{e_us:.1f}", f"{n_us:.1f}", f"{n_us / e_us:.2f}",
+            str(n), st.path + (" (C)" if st.native else ""), f"{ev_us:.1f}", f"{e_us:.1f}",
+            f"{p_us:.1f} ({plain.state.path})", f"{n_us:.1f}", f"{n_us / e_us:.2f}",
             (f"<= {target:g}" if target else "< naive") + (" met" if ok else " NOT met"),
         )  # fmt: skip
     Console().print(table)
     print("evaluate: the mapping alone over every channel; engine frame: the frame's events (one per control),")
-    print("the mapping, the clamp, float32; naive: the same transform as one Python object per control")
+    print("the mapping, the clamp, float32; Python alone: the same engine without its compiled steady frame")
+    print("(puppet/live/_frame.c), the same values bit for bit; naive: the transform as a Python object a control")
     for n, e_us, n_us, target, ok in verdicts:
         want = f"at most {target:g} us and faster than naive" if target else "faster than naive"
         print(f"{n:>4} controls: {e_us:.1f} us (naive {n_us:.1f} us), {want}: {'met' if ok else 'not met'}")
     if args.breakdown:
         Console().print(breakdown(model, k, max(args.repeats // 2, 1)))
-        print(
-            "events in: the frame's events written into the mapping's inputs alone; + clamp, float32: the mapping"
-        )
-        print("and the clamp; rest: the engine frame less those two (its checks, the latency record, the calls)")
+        print("+ clamp, float32: the mapping and the clamp; the events and the rest: the engine frame less that")
+        print("(taking the frame's events, the step's checks, the latency record, the calls)")
 
 
 if __name__ == "__main__":

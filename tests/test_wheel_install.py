@@ -36,8 +36,10 @@ DEPS = list(dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib
 PROBE = """
 import json, sys
 import devices, puppet, puppet.resources as r
+import puppet.live.evaluator as ev
 print(json.dumps({"puppet": puppet.__file__, "devices": devices.__file__, "mappings": str(r.mappings_dir()),
                   "data": str(r.data_dir()), "path": sys.path,
+                  "native": ev._native.__file__ if ev.NATIVE else None,
                   "editable": [m for m in sys.modules if m.startswith("__editable__")]}))
 """
 """Where the installed interpreter finds the packages and the shipped files, and whether an editable finder ran."""
@@ -150,6 +152,8 @@ def test_installed_copy_and_shipped_files(venv: Path, tmp_path: Path):
     proc = _run([_python(venv), "-c", PROBE], tmp_path, env=_clean_env())
     assert proc.returncode == 0, _output(proc)
     found = json.loads(proc.stdout.strip().splitlines()[-1])
+    if shutil.which("cc") or shutil.which("gcc"):  # the compiled steady frame is built into the wheel
+        assert found["native"] and _inside(found["native"], venv), f"the compiled frame is {found['native']}"
     for key in ("puppet", "devices", "mappings", "data"):
         assert _inside(found[key], venv) and not _inside(found[key], ROOT), f"{key} is {found[key]}, not in {venv}"
     deps = [Path(d).resolve() for d in DEPS]

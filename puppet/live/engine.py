@@ -114,8 +114,9 @@ class Engine:
 
     ``step(events, t)`` is the pure core: it applies ``events`` and returns the frame's coefficients (float32,
     clamped). ``base`` (k,) is what undriven components show (zero: the mean face). ``path`` chooses how the
-    mapping is compiled (see :class:`~puppet.live.evaluator.MappingState`; by default by its size). ``stats``
-    holds the latencies and the non-finite values dropped (``stats.nonfinite``, per device) or replaced
+    mapping is compiled (see :class:`~puppet.live.evaluator.MappingState`; by default by its size), ``native``
+    whether its steady frame may run compiled (the same values bit for bit, faster). ``stats`` holds the
+    latencies and the non-finite values dropped (``stats.nonfinite``, per device) or replaced
     (``stats.nonfinite_coefficients``), for a status line to show.
     """
 
@@ -127,6 +128,7 @@ class Engine:
         clamp: bool = True,
         poses: dict[str, np.ndarray] | None = None,
         path: str = "auto",
+        native: bool = True,
     ) -> None:
         if not 1.0 <= rate <= MAX_RATE:
             raise UsageError(f"the engine's frame rate must be between 1 and {MAX_RATE:g} Hz, got {rate:g}")
@@ -135,7 +137,7 @@ class Engine:
         self.rate = float(rate)
         self.period = 1.0 / self.rate
         self.clamp = clamp
-        self.state = state = MappingState(mapping, model.k, poses, path=path)
+        self.state = state = MappingState(mapping, model.k, poses, path=path, native=native)
         state.prepare(self.period)
         self.driven = mapping.driven_components(model.k)
         self.base = np.zeros(model.k)

@@ -11,6 +11,11 @@ it does not use left out; above that the same generated code runs until the stat
 mapping of plain channels, a numpy plan over runs of like channels, one call a stage whatever the number of
 controls ("hybrid"). The numpy path can also run on its own, every stage masked ("numpy"). All compute the same
 transform and agree to rounding.
+
+Where the install built it (:mod:`puppet.live._frame`, a small C module), the steady frame of the scalar path runs
+compiled: the same operations on the same doubles in the same order, so the same coefficients bit for bit, at a
+small fraction of the cost (about 60 ns a channel once its event is taken). A mapping it takes (no buttons, x/y
+circles or priority combining) then stays on the scalar path at any size.
 """
 
 from __future__ import annotations
@@ -26,8 +31,18 @@ import numpy as np
 from puppet.face.model import clamp_list
 from puppet.live.mapping import COMPONENT, Entry, Mapping, OneEuro
 
+try:  # the steady frame compiled (puppet/live/_frame.c), where the install built it
+    from puppet.live import _frame as _native
+except ImportError:  # pragma: no cover - a build without a C compiler: the generated Python does it all
+    _native = None
+
+NATIVE = _native is not None
+"""Whether the compiled steady frame is built here. It computes what the generated scalar Python computes,
+operation for operation, so a take is the same bit for bit with it or without it."""
+
 SCALAR_MAX_CHANNELS = 32
-"""Mappings of at most this many channels run as generated scalar Python alone, larger ones hand over to the
+"""Without the compiled steady frame (or for a mapping it does not take), mappings of at most this many
+channels run as generated scalar Python alone, larger ones hand over to the
 numpy plan once steady: measured on a 2-core machine, a steady scalar frame costs about 4 us plus 0.5 us a
 channel, the numpy plan about 17 us plus 0.1 us a channel (some twenty calls of 0.7 us), so they cross at 32 to
 40 channels; before the state is steady (or for good, for buttons, circles, bipolar inputs, deadzones) the
@@ -130,6 +145,21 @@ class Limits:
         return cls(arr.tolist(), arr, -arr, float(max_norm), limits)
 
 
+def _pairs(chans: list[_Channel]) -> list[int]:
+    """Per channel, the other channel of its x/y circle, or -1."""
+    pair = [-1] * len(chans)
+    where = {(ch.entry, ch.j): c for c, ch in enumerate(chans)}
+    for c, ch in enumerate(chans):
+        if ch.entry.circle and len(ch.entry.controls) == 2:
+            pair[c] = where[(ch.entry, 1 - ch.j)]
+    return pair
+
+
+def _native_fits(chans: list[_Channel], pair: list[int], combine: str) -> bool:
+    """Whether the compiled steady frame handles this mapping: no buttons, no x/y circles, add or max."""
+    return combine in ("add", "max") and all(ch.entry.button is None for ch in chans) and max(pair, default=-1) < 0
+
+
 # ------------------------------------------------------------------------------------------------- the state
 
 
@@ -147,7 +177,12 @@ class MappingState:
     """
 
     def __init__(
-        self, mapping: Mapping, k: int, poses: dict[str, np.ndarray] | None = None, path: str = "auto"
+        self,
+        mapping: Mapping,
+        k: int,
+        poses: dict[str, np.ndarray] | None = None,
+        path: str = "auto",
+        native: bool = True,
     ) -> None:
         if path not in ("auto", "scalar", "numpy", "hybrid"):
             raise ValueError(f"path must be auto, scalar, numpy or hybrid, got {path!r}")
@@ -175,7 +210,13 @@ class MappingState:
                     w = np.array(pose_vecs.get(tg[5:], np.zeros(k)), dtype=np.float64).reshape(k)
                 chans.append(_Channel(e, j, len(chans), w))
         self.n = n = len(chans)
-        self.path = ("scalar" if n <= SCALAR_MAX_CHANNELS else "hybrid") if path == "auto" else path
+        can_native = native and NATIVE and _native_fits(chans, _pairs(chans), self.combine)
+        if path == "auto":
+            path = "scalar" if n <= SCALAR_MAX_CHANNELS or can_native else "hybrid"
+        self.path = path
+        self.native = can_native and path == "scalar"
+        """Whether the steady frame runs compiled (:mod:`puppet.live._frame`): on the scalar path, for a mapping
+        without buttons, x/y circles or priority combining, where the install built it."""
         if self.path != "scalar":
             # like channels side by side, so that a stage is one call over a slice: smoothed ones first, buttons
             # after the rest of their part, each part by curve; the mapping's own order is kept within a run
@@ -200,11 +241,7 @@ class MappingState:
         """Whether frames may take the fast way in (one route table by control name, no touch marks)."""
         self.is_button = [ch.entry.button is not None for ch in chans]
         self.toggle = [ch.entry.button == "toggle" for ch in chans]
-        self.pair = [-1] * n
-        where = {(ch.entry, ch.j): c for c, ch in enumerate(chans)}
-        for c, ch in enumerate(chans):
-            if ch.entry.circle and len(ch.entry.controls) == 2:
-                self.pair[c] = where[(ch.entry, 1 - ch.j)]
+        self.pair = _pairs(chans)
         self._dt: float | None = None
         impls = {"scalar": _ScalarFrame, "numpy": _NumpyFrame, "hybrid": _HybridFrame}
         self._impl: _ScalarFrame | _NumpyFrame | _HybridFrame = impls[self.path](self)
@@ -526,6 +563,9 @@ class _ScalarFrame:
         self.steady = False
         self.run: Callable = self._unprepared
         self.on_ready: Callable[[], None] | None = None  # called when the state becomes steady
+        self.use_native = st.native
+        self.native = None
+        """The compiled steady frame (:mod:`puppet.live._frame`) while it runs: it holds the filter states."""
 
     def _unprepared(self, limits: Limits | None):
         raise RuntimeError("MappingState.prepare(dt) first")
@@ -553,7 +593,8 @@ class _ScalarFrame:
         got = self._compiled.get(dt)
         if got is None:
             text, consts = _scalar_source(self, dt)
-            got = (compile(text, "<mapping>", "exec"), consts, text)
+            spec = _native_spec(self, dt) if self.use_native else None
+            got = (compile(text, "<mapping>", "exec"), consts, text, spec)
             if len(self._compiled) > 8:
                 self._compiled.clear()
             self._compiled[dt] = got
@@ -569,7 +610,7 @@ class _ScalarFrame:
     def _bind(self) -> None:
         st = self.st
         self._state()
-        code, consts, _ = self._code
+        code, consts = self._code[:2]
         ns: dict = {
             "_sqrt": math.sqrt, "_INF": _INF, "_interp": _interp, "_array": np.array, "_F32": _F32,
             "_fix": st._fix, "_slow": self._slow, "_ready": self._ready, "_boxed": self._boxed,
@@ -580,8 +621,34 @@ class _ScalarFrame:
             st.raw, st.pressed, st.latched, st.touched, st._frame, self.X, self.D, self.L, self.PK, self.H,
             self.LS, np.zeros(st.k, _F32), st._fast_any,
         )  # fmt: skip
+        self.native = None
         self.run = self.stable if self.steady else self._starting
+        if self.steady:
+            self._go_native()
         st._refresh_fused()
+
+    def _go_native(self) -> None:
+        """Hand the steady frame to the compiled one (where it is built and fits the mapping), the filter
+        states with it: from now on it computes the frames, the same values bit for bit."""
+        if not self.use_native or self._code is None:
+            return
+        st = self.st
+        X, D, _ = self._getstate()
+        spec = self._code[3]
+        fr = _native.Frame(
+            spec.chans, spec.comps, spec.points, spec.mode_max, self.bounded, st.raw, st._fast_any, st._frame,
+            np.zeros(st.k, _F32), X, D, self._on_limits, self._slow,
+        )  # fmt: skip
+        self.native = fr
+        self._getstate = fr.getstate
+        self.run = fr.stable
+        if self.fstable is not None:
+            self.fstable = fr.fstable
+
+    def _on_limits(self, limits: Limits) -> tuple[bool, float, list[float]]:
+        """What the compiled frame reads of a Limits object (once per object): whether the box can bite, the
+        radius, the per-component limits."""
+        return self._boxed(limits), limits.max_norm, limits.values
 
     def fused_now(self) -> Callable | None:
         """The generated frame that takes the events itself (``fstable(events, limits)``), once steady."""
@@ -601,6 +668,7 @@ class _ScalarFrame:
         self.run = self.stable
         if self.on_ready is not None:
             self.on_ready()
+        self._go_native()
         self.st._refresh_fused()
 
     def _starting(self, limits: Limits | None):
@@ -797,6 +865,67 @@ def _scalar_source(fr: _ScalarFrame, dt: float) -> tuple[str, dict[str, object]]
     src(3, ", ".join(f"l{c}" for c in buttons) + "]")
     src(1, "return transient, stable, fstable, getstate")
     return "\n".join(src.lines) + "\n", src.consts
+
+
+@dataclass(frozen=True)
+class _NativeSpec:
+    """The table the compiled steady frame (:mod:`puppet.live._frame`) is made from, with the constants the
+    generated steady code writes in (:func:`_shape_lines`, :func:`_late_lines`, :func:`_combine_lines`), the
+    same doubles. ``chans``: per channel ``(flags, curve, filter index or -1, in_lo, in_scale, deadzone, its
+    gain, expo, out_lo, span, mid, half, c1 * tb, c2, tn, first point, points)``; ``comps``: per moved
+    component ``(j, ((channel, weight), ...))`` in the mapping's order; ``points``: the points curves' tables
+    end to end, ``(xs, ys)``."""
+
+    chans: tuple
+    comps: tuple
+    points: tuple
+    mode_max: bool
+
+
+_NF_LO, _NF_SCALE, _NF_INVERT, _NF_DEADZONE, _NF_BIPOLAR, _NF_SMOOTH, _NF_SPEED = 1, 2, 4, 8, 16, 32, 64
+# the compiled frame's channel flags and curves (puppet/live/_frame.c)
+_NC_CURVES = {"linear": (0, 0), "expo": (1, 2), "s-curve": (3, 4), "points": (5, 5)}
+
+
+def _native_spec(fr: _ScalarFrame, dt: float) -> _NativeSpec:
+    """The compiled frame's table for this mapping at period ``dt`` (a mapping :func:`_native_fits`)."""
+    st = fr.st
+    chans = st.chans
+    filt = {c: i for i, c in enumerate(fr.filt)}
+    xs: list[float] = []
+    ys: list[float] = []
+    rows = []
+    for c, ch in enumerate(chans):
+        e = ch.entry
+        lo, hi = e.input
+        scale = 1.0 / (hi - lo)
+        flags = (_NF_LO if lo != 0.0 else 0) | (_NF_SCALE if scale != 1.0 else 0)
+        flags |= (_NF_INVERT if e.invert else 0) | (_NF_BIPOLAR if e.bipolar else 0)
+        flags |= _NF_DEADZONE if e.deadzone > 0 else 0
+        dz, dzgain = (float(e.deadzone), 1.0 / (1.0 - e.deadzone)) if e.deadzone > 0 else (0.0, 1.0)
+        ex = float(e.expo)
+        curve = _NC_CURVES[e.curve][0 if ex == 2.0 else 1]
+        p0, npts = len(xs), 0
+        if e.curve == "points":
+            xs += [float(x) for x, _ in e.points]
+            ys += [float(y) for _, y in e.points]
+            npts = len(e.points)
+        olo, ohi = e.output
+        c1tb = c2 = tn = 0.0
+        if e.smoothing is not None:
+            c1, c2, tb, _tm, tn = dt_constants(e.smoothing, dt)
+            flags |= _NF_SMOOTH | (_NF_SPEED if tb != 0.0 else 0)
+            c1tb = c1 * tb
+        rows.append(
+            (flags, curve, filt.get(c, -1), float(lo), scale, dz, dzgain, ex, float(olo), float(ohi - olo),
+             (olo + ohi) / 2.0, (ohi - olo) / 2.0, c1tb, c2, tn, p0, npts)
+        )  # fmt: skip
+    comps = []
+    for j in range(st.k):
+        terms = [(c, float(chans[c].weights[j])) for c in range(st.n) if chans[c].weights[j] != 0]
+        if terms:
+            comps.append((j, tuple(sorted(terms, key=lambda cw: chans[cw[0]].index))))
+    return _NativeSpec(tuple(rows), tuple(comps), (xs, ys), st.combine == "max")
 
 
 def _box_bounds(fr: _ScalarFrame, dt: float) -> list[float]:

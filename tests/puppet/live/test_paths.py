@@ -10,7 +10,7 @@ import pytest
 from devices.events import STATUS, ControlEvent
 from puppet.face.model import FaceModel, clamp_list
 from puppet.live.engine import Engine
-from puppet.live.evaluator import SCALAR_MAX_CHANNELS, MappingState
+from puppet.live.evaluator import NATIVE, SCALAR_MAX_CHANNELS, MappingState
 from puppet.live.mapping import COMPONENT, CURVES, Entry, Mapping, OneEuro, parse_mapping
 
 DT = 1 / 60
@@ -322,6 +322,26 @@ def _range(rng, bipolar: bool) -> tuple[float, float]:
     return (hi, lo) if rng.uniform() < 0.15 else (lo, hi)  # some reversed
 
 
+def shaping_lines(rng) -> list[str]:
+    """A random entry's output range, curve (or points), invert and deadzone lines."""
+    e: list[str] = []
+    olo = float(rng.uniform(-4, 1))
+    e.append(f"output = [{olo!r}, {olo + float(rng.choice([-1, 1])) * float(rng.uniform(0.5, 5))!r}]")
+    curve = str(rng.choice(CURVES))
+    if curve == "points":
+        xs = np.sort(rng.choice(np.linspace(0, 1, 11), size=int(rng.integers(2, 5)), replace=False))
+        e.append("points = [" + ", ".join(f"[{float(x)!r}, {float(rng.uniform(-1, 2))!r}]" for x in xs) + "]")
+    else:
+        e.append(f'curve = "{curve}"')
+        if curve != "linear" and rng.uniform() < 0.5:
+            e.append(f"expo = {float(rng.choice([0.5, 1.7, 3.0]))!r}")
+    if rng.uniform() < 0.2:
+        e.append("invert = true")
+    if rng.uniform() < 0.3:
+        e.append(f"deadzone = {float(rng.uniform(0.02, 0.3))!r}")
+    return e
+
+
 def random_mapping(seed: int, n: int, combine: str | None = None) -> tuple[str, list[tuple[str, str, tuple]]]:
     """A mapping of ``n`` entries drawing on every feature, and its controls: (kind, name, input range)."""
     rng = np.random.default_rng(seed)
@@ -351,20 +371,7 @@ def random_mapping(seed: int, n: int, combine: str | None = None) -> tuple[str, 
             if kind == "encoder":
                 e.append(f"step = {float(rng.uniform(0.01, 0.2))!r}")
             controls.append((kind, name, (lo, hi)))
-        olo = float(rng.uniform(-4, 1))
-        e.append(f"output = [{olo!r}, {olo + float(rng.choice([-1, 1])) * float(rng.uniform(0.5, 5))!r}]")
-        curve = str(rng.choice(CURVES))
-        if curve == "points":
-            xs = np.sort(rng.choice(np.linspace(0, 1, 11), size=int(rng.integers(2, 5)), replace=False))
-            e.append("points = [" + ", ".join(f"[{float(x)!r}, {float(rng.uniform(-1, 2))!r}]" for x in xs) + "]")
-        else:
-            e.append(f'curve = "{curve}"')
-            if curve != "linear" and rng.uniform() < 0.5:
-                e.append(f"expo = {float(rng.choice([0.5, 1.7, 3.0]))!r}")
-        if rng.uniform() < 0.2:
-            e.append("invert = true")
-        if rng.uniform() < 0.3:
-            e.append(f"deadzone = {float(rng.uniform(0.02, 0.3))!r}")
+        e += shaping_lines(rng)
         if rng.uniform() < 0.6:
             mc, beta, dc = rng.uniform(0.5, 3.0), rng.choice([0.0, rng.uniform(0.01, 1.0)]), rng.uniform(0.5, 2.0)
             mc, beta, dc = float(mc), float(beta), float(dc)
@@ -547,9 +554,17 @@ def test_a_steady_fader_box_takes_the_lean_frame_and_agrees(n):
 
 
 def test_the_path_follows_the_size_of_the_mapping():
-    small = MappingState(parse_mapping(fader_box(SCALAR_MAX_CHANNELS)), K)
-    large = MappingState(parse_mapping(fader_box(SCALAR_MAX_CHANNELS + 1)), K)
+    small = MappingState(parse_mapping(fader_box(SCALAR_MAX_CHANNELS)), K, native=False)
+    large = MappingState(parse_mapping(fader_box(SCALAR_MAX_CHANNELS + 1)), K, native=False)
     assert small.path == "scalar" and large.path == "hybrid"
+    assert not small.native and not large.native
+    if NATIVE:  # the compiled steady frame costs little a channel at any size: the scalar path throughout
+        large = MappingState(parse_mapping(fader_box(SCALAR_MAX_CHANNELS + 1)), K)
+        assert large.path == "scalar" and large.native
+        buttons = (
+            fader_box(SCALAR_MAX_CHANNELS + 1) + '[[map]]\ncontrol = "b"\ntarget = "pc1"\nbutton = "momentary"\n'
+        )
+        assert MappingState(parse_mapping(buttons), K).path == "hybrid"  # not for the compiled frame
     with pytest.raises(ValueError, match="path"):
         MappingState(parse_mapping(fader_box(2)), K, path="gpu")
 
