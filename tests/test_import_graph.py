@@ -18,6 +18,7 @@ RANKS: dict[str, int] = {
     "puppet.errors": 0,
     "puppet.resources": 0,
     "puppet.progress": 0,
+    "puppet.diskcache": 0,
     "puppet.shipped": 0,
     "devices.events": 1,  # the event contract
     "devices": 2,  # every other module in devices/

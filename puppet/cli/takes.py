@@ -35,8 +35,10 @@ def cmd_record(args: argparse.Namespace) -> int:
     if not args.device:
         raise UsageError("record needs --device SPEC (repeatable), e.g. --device sim://sim_demo")
     refuse_keyboard(args.device, "record")  # said before the model is fitted
-    if not args.seconds > 0:
-        raise UsageError(f"--seconds must be positive, got {args.seconds:g}")
+    if not args.seconds >= 0:
+        raise UsageError(
+            f"--seconds must be 0 (open and check everything, record nothing) or more, got {args.seconds:g}"
+        )
     for spec in args.send or ():
         parse_send_spec(spec)  # a mistyped --send is said before the model is fitted
     from puppet.errors import check_output_path
@@ -52,6 +54,17 @@ def cmd_record(args: argparse.Namespace) -> int:
         senders.close()
         raise
     con = console()
+    if args.seconds == 0:  # a dry run: the model, the mapping, the devices and the senders are ready
+        names = ", ".join(d.name for d in rig.devices)
+        rig.close()
+        senders.close()
+        mapping = Path(rig.mapping.source).name if rig.mapping.source else "its mapping"
+        con.print(
+            f"ready: {names} on {mapping}; --seconds 0 records nothing, no take written",
+            markup=False,
+            soft_wrap=True,
+        )
+        return 0
     writer = None
     old_term = None
     if threading.current_thread() is threading.main_thread():
@@ -343,7 +356,12 @@ def add_commands(sub) -> None:
         "--device", action="append", metavar="SPEC", help="a controller (repeatable), e.g. sim://script.toml"
     )
     rc.add_argument("--mapping", metavar="FILE", help="the mapping file (default: the device's shipped mapping)")
-    rc.add_argument("--seconds", type=float, required=True, help="how long to record")
+    rc.add_argument(
+        "--seconds",
+        type=float,
+        required=True,
+        help="how long to record (0: open and check everything, record nothing)",
+    )
     rc.add_argument("-o", "--output", metavar="TAKE", help="the take file (default: the next slate in --library)")
     rc.add_argument("--rate", type=float, default=60.0, help="frame rate of the engine, 1..240 (default 60)")
     rc.add_argument("--slate", help="the take's slate name (default: -o's name, or the library's next)")

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from puppet.diskcache import cache_dir
 from puppet.face.model import FaceModel
 
 __all__ = ["cache_dir", "cached_face", "cached_fit"]
@@ -38,17 +39,6 @@ _FIT_CODE = (
     "puppet/face/rig_fox.py",
     "puppet/face/fox.py",
 )
-
-
-def cache_dir() -> Path | None:
-    """Where fitted models are kept, or None when the cache is off."""
-    env = os.environ.get("FACEPUPPET_CACHE")
-    if env is not None and env.strip().lower() in ("", "0", "off", "no", "false"):
-        return None
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "facepuppet"
 
 
 @functools.lru_cache(maxsize=1)

@@ -36,7 +36,7 @@ from puppet.capture.layout import FaceLayout
 from puppet.face.model import FaceModel
 from puppet.render.camera import Camera
 from puppet.render.mesh import FaceMesh
-from puppet.render.paint import paint_map, rig_materials
+from puppet.render.paint import cached_paint_map, paint_map, rig_materials
 from puppet.render.rig import unit_mm
 from puppet.render.shader_source import shader_source, with_defines
 
@@ -313,7 +313,7 @@ class FaceRenderer:
         gap = np.linalg.norm(mesh.S[: mesh.n_markers] @ mesh.mean - mesh.mean, axis=1).max() if n_surf else 0.0
         self._overlay_bias = float(gap) + 2.0 / unit_mm(mesh.units)
         self._blended = {"surface": None, "wire": None}
-        self._paint_uniforms()
+        self._paint_uniforms(cache=True)
 
     def _paint(self) -> np.ndarray:
         """Static per-vertex data: the rest-face position the painted eyes, brows and lips are drawn in, and how
@@ -362,9 +362,11 @@ class FaceRenderer:
         albedo = self.model.albedo
         return self._rig is None and albedo is not None and len(albedo) == self.mesh.n_vertices
 
-    def _paint_uniforms(self) -> None:
-        """(Re)draw the albedo map of the painted eyes, brows and lips and point the surface shader at it."""
-        rgba, box = paint_map(self.mesh, skin=self.model.metadata.get("skin"))
+    def _paint_uniforms(self, cache: bool = False) -> None:
+        """(Re)draw the albedo map of the painted eyes, brows and lips and point the surface shader at it (with
+        ``cache``, the map of a rig face is kept on disk for the next session: a face the studio opens on)."""
+        skin = self.model.metadata.get("skin")
+        rgba, box = cached_paint_map(self.mesh, skin=skin) if cache else paint_map(self.mesh, skin=skin)
         if self._paint_tex is not None:
             self._paint_tex.release()
         linear = (np.asarray(rgba, dtype=np.float32) / 255.0) ** np.array([2.2, 2.2, 2.2, 1.0], dtype=np.float32)

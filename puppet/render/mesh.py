@@ -22,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from puppet.capture.layout import DEFAULT_LAYOUT, FaceLayout, layout_from_json
+from puppet.diskcache import cached_arrays
 from puppet.face.meshbind import vertex_normals
 from puppet.face.model import FaceModel
 from puppet.render.rig import RigData, face_box, load_rig
@@ -286,6 +287,26 @@ def tangent_operators(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.c
     return ops[0], ops[1]
 
 
+def cached_tangent_operators(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """:func:`tangent_operators`, kept on disk by the mesh's bytes (:mod:`puppet.diskcache`): a head's take
+    about a tenth of a second to build and the studio opens on the same heads every time."""
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    t = np.ascontiguousarray(triangles, dtype=np.int64).reshape(-1, 3)
+
+    def build() -> dict[str, np.ndarray]:
+        out = {}
+        for name, G in zip(("u", "v"), tangent_operators(v, t), strict=True):
+            out.update({f"{name}_data": G.data, f"{name}_indices": G.indices, f"{name}_indptr": G.indptr})
+        return out
+
+    got = cached_arrays("tangents", [v, t], ("puppet/render/mesh.py", "puppet/face/meshbind.py"), build)
+    n = len(v)
+    return tuple(
+        sp.csr_matrix((got[f"{name}_data"], got[f"{name}_indices"], got[f"{name}_indptr"]), shape=(n, n))
+        for name in ("u", "v")
+    )
+
+
 # ---------------------------------------------------------------------------------------------------- the face
 def resolve_layout(model: FaceModel, layout: FaceLayout | None = None) -> FaceLayout:
     """The layout to draw a model with: the one given, else the model's own (metadata "layout"), else the
@@ -429,7 +450,7 @@ class FaceMesh:
             mesh.frame_box = (np.asarray(box[0], dtype=np.float64), np.asarray(box[1], dtype=np.float64))
         if lod and rig is not None and faces_in is rig.triangles and rig.lod is not None:
             mesh.shading_triangles, mesh.triangles = faces, np.asarray(rig.lod, dtype=np.int64)
-        mesh.set_model(model)
+        mesh.set_model(model, cache=True)
         return mesh
 
     @classmethod
@@ -491,11 +512,12 @@ class FaceMesh:
             S = (Lf @ S_loop).toarray() @ np.linalg.inv(L0)
             S[np.abs(S) < 1e-12] = 0.0
             mesh.S = sp.csr_matrix(S)
-        mesh.set_model(model)
+        mesh.set_model(model, cache=True)
         return mesh
 
-    def set_model(self, model: FaceModel) -> None:
-        """Take a new mean and components (an edit of the same markers) and refit the tangent frames."""
+    def set_model(self, model: FaceModel, cache: bool = False) -> None:
+        """Take a new mean and components (an edit of the same markers) and refit the tangent frames (with
+        ``cache``, kept on disk for the next session: a face the studio opens on, not each edit)."""
         if list(model.names) != self.names:
             raise ValueError("set_model needs a model with the same markers in the same order; build a new mesh")
         m = len(self.names)
@@ -506,7 +528,8 @@ class FaceMesh:
             self.mean = scale * self.mean @ rot.T + shift
             self.basis = scale * self.basis @ rot.T
         shading = self.triangles if self.shading_triangles is None else self.shading_triangles
-        self.G_u, self.G_v = tangent_operators(self.S @ self.mean, shading)
+        rest = self.S @ self.mean
+        self.G_u, self.G_v = cached_tangent_operators(rest, shading) if cache else tangent_operators(rest, shading)
 
     @property
     def k(self) -> int:

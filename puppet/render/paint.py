@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from puppet.diskcache import cached_arrays
 from puppet.render.mesh import FaceMesh
 from puppet.render.rig import eye_geometry, lash_coordinates, part_index, unit_mm
 
@@ -342,6 +343,24 @@ def _inside(q: np.ndarray, poly: np.ndarray) -> np.ndarray:
         at = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
         inside ^= crosses & (x < at)
     return inside
+
+
+def cached_paint_map(
+    mesh: FaceMesh, mm_per_texel: float = PAINT_MM_PER_TEXEL, skin: Sequence[float] | None = None
+) -> tuple[np.ndarray, tuple]:
+    """:func:`paint_map`; a rig face's kept on disk (:mod:`puppet.diskcache`) by what it is drawn from (the
+    landmarks' rest positions, the units, the texel size, the skin), for the faces the studio opens on."""
+    if mesh.rig is None:
+        return paint_map(mesh, mm_per_texel, skin)
+    lm = np.asarray(mesh.mean[mesh.rig.landmarks][:, :2], dtype=np.float64)
+    inputs = [lm, str(mesh.units), float(mm_per_texel), None if skin is None else tuple(map(float, skin))]
+
+    def build() -> dict[str, np.ndarray]:
+        rgba, box = _rig_paint_map(mesh, mm_per_texel, skin)
+        return {"rgba": rgba, "box": np.array(box, dtype=np.float64)}
+
+    got = cached_arrays("paint", inputs, ("puppet/render/paint.py", "puppet/render/rig.py"), build)
+    return got["rgba"], tuple(float(b) for b in got["box"])
 
 
 def _rig_paint_map(mesh: FaceMesh, mm_per_texel: float, skin: Sequence[float] | None) -> tuple[np.ndarray, tuple]:

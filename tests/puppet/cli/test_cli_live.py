@@ -197,3 +197,15 @@ def test_perform_headless_with_a_device_renders_the_live_performance(tmp_path):
     assert np.abs(np.diff(a.astype(int), axis=0)).mean() > 0.05  # the face moves
     proc = run("perform", "--headless", "--device", "keyboard://", "-o", str(tmp_path / "k.mp4"), check=False)
     assert proc.returncode == 2 and "keyboard" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_record_for_zero_seconds_opens_everything_and_writes_no_take(tmp_path):
+    take = tmp_path / "zero.take"
+    proc = run("record", "--device", f"sim://{SIM}", "--seconds", "0", "-o", str(take))
+    assert "ready: sim:" in proc.stdout and "no take written" in proc.stdout
+    assert not take.exists()
+    # a bad device is still said, and a negative length refused, each as one line
+    proc = run("record", "--device", "midi://no-such-port-here", "--seconds", "0", check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    proc = run("record", "--device", f"sim://{SIM}", "--seconds", "-1", check=False)
+    assert proc.returncode == 2 and "--seconds must be 0" in proc.stderr and "Traceback" not in proc.stderr
