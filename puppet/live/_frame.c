@@ -6,8 +6,8 @@
  * A Frame is made for one mapping at one frame period from a table of channels and components (see
  * evaluator._NativeSpec) and the state it shares with the Python side: the list of raw values the events land
  * in, the route table (control name -> raw slot), the frame counter and the float32 buffer. It handles what
- * the scalar path handles once steady, buttons and x/y circles and priority combining left out (those
- * mappings keep the generated Python).
+ * the scalar path handles once steady (buttons with their attack and release, x/y circles included), priority
+ * combining left out (those mappings keep the generated Python).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -17,6 +17,7 @@
 
 enum {
     F_LO = 1, F_SCALE = 2, F_INVERT = 4, F_DEADZONE = 8, F_BIPOLAR = 16, F_SMOOTH = 32, F_SPEED = 64,
+    F_BUTTON = 128, F_TOGGLE = 256,
 };
 enum { C_LINEAR = 0, C_EXPO2 = 1, C_EXPO = 2, C_S2 = 3, C_S = 4, C_POINTS = 5 };
 
@@ -24,6 +25,8 @@ typedef struct {
     int flags, curve, filt; /* filt: the index of its filter state, -1 for none */
     double lo, scale, dz, dzgain, ex, olo, span, mid, half, c1tb, c2, tn;
     Py_ssize_t p0, np; /* its points, in the shared table */
+    Py_ssize_t li;     /* a button's level, in the levels; -1 for none */
+    double up, dn;     /* a button's level change a frame going up and down */
 } Chan;
 
 typedef struct {
@@ -40,7 +43,12 @@ typedef struct {
     double *tw;      /* term weight (1.0: the value as it is) */
     double *px, *py; /* points tables */
     double *x, *d;   /* filter state: value, speed (times its factor) */
-    double *r, *o, *y, *mx, *mn;
+    double *r, *o, *s, *y, *mx, *mn;
+    Py_ssize_t ng, nl;
+    Py_ssize_t *ga, *gb; /* the channels in groups: one, or the two of an x/y circle (gb -1 for none) */
+    int *gc;             /* whether the group limits its pair to the unit circle */
+    double *lv;          /* the buttons' levels */
+    PyObject *pressed, *latched;
     Py_ssize_t *slot; /* events taken, before they are written */
     PyObject **val;
     Py_ssize_t cap;
@@ -58,6 +66,8 @@ static void Frame_dealloc(Frame *f) {
     PyMem_Free(f->ch); PyMem_Free(f->cm); PyMem_Free(f->tc); PyMem_Free(f->tw); PyMem_Free(f->px);
     PyMem_Free(f->py); PyMem_Free(f->x); PyMem_Free(f->d); PyMem_Free(f->r); PyMem_Free(f->o); PyMem_Free(f->y);
     PyMem_Free(f->mx); PyMem_Free(f->mn); PyMem_Free(f->slot); PyMem_Free(f->val);
+    PyMem_Free(f->s); PyMem_Free(f->ga); PyMem_Free(f->gb); PyMem_Free(f->gc); PyMem_Free(f->lv);
+    Py_XDECREF(f->pressed); Py_XDECREF(f->latched);
     if (f->have_view) PyBuffer_Release(&f->view);
     Py_XDECREF(f->raw); Py_XDECREF(f->routes); Py_XDECREF(f->counter); Py_XDECREF(f->copy);
     Py_XDECREF(f->on_limits); Py_XDECREF(f->slow); Py_XDECREF(f->lim); Py_XDECREF(f->kind);
@@ -87,24 +97,48 @@ static Py_ssize_t item_n(PyObject *seq, Py_ssize_t i) {
         if (!(p)) { PyErr_NoMemory(); return -1; }                     \
     } while (0)
 
-/* Frame(chans, comps, points, mode_max, bounded, raw, routes, counter, b32, X, D, on_limits, slow)
+/* Frame(chans, comps, points, groups, mode_max, bounded, raw, routes, counter, pressed, latched, b32, X, D, L,
+ *       on_limits, slow)
  *   chans: per channel (flags, curve, filt, lo, scale, dz, dzgain, ex, olo, span, mid, half, c1tb, c2, tn,
- *          p0, np); comps: per moved component (j, ((channel, weight), ...)); points: (xs, ys) flat lists. */
+ *          p0, np, li, up, dn); comps: per moved component (j, ((channel, weight), ...)); points: (xs, ys) flat
+ *          lists; groups: (a, b or -1, circle) in the order the channels are worked out. */
 static int Frame_init(Frame *f, PyObject *args, PyObject *kw) {
-    PyObject *chans, *comps, *points, *raw, *routes, *counter, *b32, *X, *D, *on_limits, *slow;
+    PyObject *chans, *comps, *points, *groups, *raw, *routes, *counter, *pressed, *latched, *b32, *X, *D, *L;
+    PyObject *on_limits, *slow;
     int mode_max, bounded;
-    if (!PyArg_ParseTuple(args, "OOOppO!OO!OOOOO", &chans, &comps, &points, &mode_max, &bounded, &PyList_Type,
-                          &raw, &routes, &PyList_Type, &counter, &b32, &X, &D, &on_limits, &slow))
+    if (!PyArg_ParseTuple(args, "OOOOppO!OO!O!O!OOOOOO", &chans, &comps, &points, &groups, &mode_max, &bounded,
+                          &PyList_Type, &raw, &routes, &PyList_Type, &counter, &PyList_Type, &pressed,
+                          &PyList_Type, &latched, &b32, &X, &D, &L, &on_limits, &slow))
         return -1;
     Py_ssize_t n = PySequence_Size(chans), nm = PySequence_Size(comps), nf = PySequence_Size(X);
-    if (n < 0 || nm < 0 || nf < 0) return -1;
+    Py_ssize_t ng = PySequence_Size(groups), nl = PySequence_Size(L);
+    if (n < 0 || nm < 0 || nf < 0 || ng < 0 || nl < 0) return -1;
+    if (PyList_GET_SIZE(pressed) < n || PyList_GET_SIZE(latched) < n) {
+        PyErr_SetString(PyExc_ValueError, "the button lists must hold one entry a channel");
+        return -1;
+    }
     if (PyList_GET_SIZE(raw) != n + 1) {
         PyErr_SetString(PyExc_ValueError, "the raw list must hold one value a channel and the spare slot");
         return -1;
     }
     f->n = n; f->nm = nm; f->nf = nf; f->mode_max = mode_max; f->bounded = bounded;
     ALLOC(f->ch, Chan, n); ALLOC(f->cm, Comp, nm); ALLOC(f->x, double, nf); ALLOC(f->d, double, nf);
-    ALLOC(f->r, double, n + 1); ALLOC(f->o, double, n);
+    ALLOC(f->r, double, n + 1); ALLOC(f->o, double, n); ALLOC(f->s, double, n);
+    ALLOC(f->ga, Py_ssize_t, ng); ALLOC(f->gb, Py_ssize_t, ng); ALLOC(f->gc, int, ng); ALLOC(f->lv, double, nl);
+    f->ng = ng; f->nl = nl;
+    for (Py_ssize_t g = 0; g < ng; g++) {
+        PyObject *t = PySequence_GetItem(groups, g);
+        if (!t) return -1;
+        f->ga[g] = item_n(t, 0); f->gb[g] = item_n(t, 1); f->gc[g] = (int)item_n(t, 2);
+        Py_DECREF(t);
+        if (PyErr_Occurred()) return -1;
+        if (f->ga[g] < 0 || f->ga[g] >= n || f->gb[g] < -1 || f->gb[g] >= n || (f->gc[g] && f->gb[g] < 0)) {
+            PyErr_SetString(PyExc_ValueError, "bad group");
+            return -1;
+        }
+    }
+    for (Py_ssize_t i = 0; i < nl; i++) f->lv[i] = item_f(L, i);
+    if (PyErr_Occurred()) return -1;
     for (Py_ssize_t c = 0; c < n; c++) {
         PyObject *t = PySequence_GetItem(chans, c);
         if (!t) return -1;
@@ -114,9 +148,11 @@ static int Frame_init(Frame *f, PyObject *args, PyObject *kw) {
                          &h->c1tb, &h->c2, &h->tn};
         for (int i = 0; i < 12; i++) *dst[i] = item_f(t, 3 + i);
         h->p0 = item_n(t, 15); h->np = item_n(t, 16);
+        h->li = item_n(t, 17); h->up = item_f(t, 18); h->dn = item_f(t, 19);
         Py_DECREF(t);
         if (PyErr_Occurred()) return -1;
-        if (h->filt >= nf || (h->curve == C_POINTS && h->np < 1)) {
+        if (h->filt >= nf || (h->curve == C_POINTS && h->np < 1) || h->li >= nl ||
+            ((h->flags & F_BUTTON) && h->li < 0)) {
             PyErr_SetString(PyExc_ValueError, "bad channel table");
             return -1;
         }
@@ -192,6 +228,8 @@ static int Frame_init(Frame *f, PyObject *args, PyObject *kw) {
     Py_INCREF(raw); f->raw = raw;
     Py_INCREF(routes); f->routes = routes;
     Py_INCREF(counter); f->counter = counter;
+    Py_INCREF(pressed); f->pressed = pressed;
+    Py_INCREF(latched); f->latched = latched;
     Py_INCREF(on_limits); f->on_limits = on_limits;
     Py_INCREF(slow); f->slow = slow;
     return 0;
@@ -207,64 +245,110 @@ static double interp(double x, const double *xs, const double *ys, Py_ssize_t m)
     return (ys[j + 1] - ys[j]) / (xs[j + 1] - xs[j]) * (x - xs[j]) + ys[j];
 }
 
+/* a channel's input range to its shaped output f->o[c] (and its signed position f->s[c], for a circle) */
+static void shape(Frame *f, Py_ssize_t c) {
+    const Chan *h = &f->ch[c];
+    if (h->flags & F_BUTTON) return;
+    double u = f->r[c], s = 0.0, sg = 0.0;
+    if (h->flags & F_LO) u = u - h->lo;
+    if (h->flags & F_SCALE) u = u * h->scale;
+    if (u < 0.0) u = 0.0;
+    else if (u > 1.0) u = 1.0;
+    if (h->flags & F_BIPOLAR) {
+        s = (h->flags & F_INVERT) ? -(2.0 * u - 1.0) : 2.0 * u - 1.0;
+        sg = s > 0.0 ? 1.0 : (s < 0.0 ? -1.0 : 0.0);
+        u = fabs(s);
+    } else if (h->flags & F_INVERT) {
+        u = 1.0 - u;
+    }
+    if (h->flags & F_DEADZONE) {
+        u = u - h->dz;
+        if (u < 0.0) u = 0.0;
+        u = u * h->dzgain;
+    }
+    switch (h->curve) {
+    case C_EXPO2: u = u * u; break;
+    case C_EXPO: u = pow(u, h->ex); break;
+    case C_S2: {
+        double q = 1.0 - u, p = u * u;
+        u = p / (p + q * q);
+        break;
+    }
+    case C_S: {
+        double p = pow(u, h->ex);
+        double q = p + pow(1.0 - u, h->ex);
+        u = p / (q > 1e-300 ? q : 1e-300);
+        break;
+    }
+    case C_POINTS: u = interp(u, f->px + h->p0, f->py + h->p0, h->np); break;
+    default: break;
+    }
+    if (h->flags & F_BIPOLAR) {
+        f->s[c] = sg * u;
+        f->o[c] = h->mid + f->s[c] * h->half;
+    } else {
+        f->s[c] = u;
+        f->o[c] = h->olo + u * h->span;
+    }
+}
+
+static int truth(PyObject *list, Py_ssize_t c) {
+    PyObject *v = PyList_GET_ITEM(list, c);
+    if (v == Py_True) return 1;
+    if (v == Py_False) return 0;
+    int t = PyObject_IsTrue(v);
+    if (t < 0) { PyErr_Clear(); return 0; }
+    return t;
+}
+
+/* a button's envelope, then a channel's One Euro filter, on f->o[c] */
+static void late(Frame *f, Py_ssize_t c) {
+    const Chan *h = &f->ch[c];
+    double o = f->o[c];
+    if (h->flags & F_BUTTON) {
+        double l = f->lv[h->li];
+        if (truth((h->flags & F_TOGGLE) ? f->latched : f->pressed, c)) {
+            l = l + h->up;
+            if (l > 1.0) l = 1.0;
+        } else {
+            l = l - h->dn;
+            if (l < 0.0) l = 0.0;
+        }
+        f->lv[h->li] = l;
+        o = h->olo + l * h->span;
+    }
+    if (h->flags & F_SMOOTH) {
+        const int i = h->filt;
+        double st = o - f->x[i];
+        if (h->flags & F_SPEED) {
+            double dd = h->c1tb * st + h->c2 * f->d[i];
+            f->d[i] = dd;
+            o = o - st / (h->tn + (dd >= 0.0 ? dd : -dd));
+        } else {
+            o = o - st / h->tn;
+        }
+        f->x[i] = o;
+    }
+    f->o[c] = o;
+}
+
 /* the channels and components of one steady frame, from the raw values in f->r, into f->y */
 static void compute(Frame *f) {
-    const Py_ssize_t n = f->n;
-    for (Py_ssize_t c = 0; c < n; c++) {
-        const Chan *h = &f->ch[c];
-        double u = f->r[c], s = 0.0, sg = 0.0, o;
-        if (h->flags & F_LO) u = u - h->lo;
-        if (h->flags & F_SCALE) u = u * h->scale;
-        if (u < 0.0) u = 0.0;
-        else if (u > 1.0) u = 1.0;
-        if (h->flags & F_BIPOLAR) {
-            s = (h->flags & F_INVERT) ? -(2.0 * u - 1.0) : 2.0 * u - 1.0;
-            sg = s > 0.0 ? 1.0 : (s < 0.0 ? -1.0 : 0.0);
-            u = fabs(s);
-        } else if (h->flags & F_INVERT) {
-            u = 1.0 - u;
-        }
-        if (h->flags & F_DEADZONE) {
-            u = u - h->dz;
-            if (u < 0.0) u = 0.0;
-            u = u * h->dzgain;
-        }
-        switch (h->curve) {
-        case C_EXPO2: u = u * u; break;
-        case C_EXPO: u = pow(u, h->ex); break;
-        case C_S2: {
-            double q = 1.0 - u, p = u * u;
-            u = p / (p + q * q);
-            break;
-        }
-        case C_S: {
-            double p = pow(u, h->ex);
-            double q = p + pow(1.0 - u, h->ex);
-            u = p / (q > 1e-300 ? q : 1e-300);
-            break;
-        }
-        case C_POINTS: u = interp(u, f->px + h->p0, f->py + h->p0, h->np); break;
-        default: break;
-        }
-        if (h->flags & F_BIPOLAR) {
-            double sc = sg * u;
-            o = h->mid + sc * h->half;
-        } else {
-            o = h->olo + u * h->span;
-        }
-        if (h->flags & F_SMOOTH) {
-            const int i = h->filt;
-            double st = o - f->x[i];
-            if (h->flags & F_SPEED) {
-                double dd = h->c1tb * st + h->c2 * f->d[i];
-                f->d[i] = dd;
-                o = o - st / (h->tn + (dd >= 0.0 ? dd : -dd));
-            } else {
-                o = o - st / h->tn;
+    for (Py_ssize_t g = 0; g < f->ng; g++) {
+        const Py_ssize_t a = f->ga[g], b = f->gb[g];
+        shape(f, a);
+        if (b >= 0) shape(f, b);
+        if (f->gc[g]) { /* an x/y entry limited to the unit circle */
+            const Chan *h = &f->ch[a];
+            double rr = sqrt(f->s[a] * f->s[a] + f->s[b] * f->s[b]);
+            if (rr > 1.0) {
+                double sc = 1.0 / rr;
+                f->o[a] = h->mid + f->s[a] * sc * h->half;
+                f->o[b] = h->mid + f->s[b] * sc * h->half;
             }
-            f->x[i] = o;
         }
-        f->o[c] = o;
+        late(f, a);
+        if (b >= 0) late(f, b);
     }
     for (Py_ssize_t m = 0; m < f->nm; m++) {
         const Comp *cm = &f->cm[m];
@@ -335,8 +419,9 @@ static int bump(Frame *f) {
 
 static int read_raw(Frame *f) {
     PyObject *raw = f->raw;
-    if (PyList_GET_SIZE(raw) != f->n + 1) {
-        PyErr_SetString(PyExc_RuntimeError, "the raw list changed size");
+    if (PyList_GET_SIZE(raw) != f->n + 1 || PyList_GET_SIZE(f->pressed) < f->n ||
+        PyList_GET_SIZE(f->latched) < f->n) {
+        PyErr_SetString(PyExc_RuntimeError, "the state lists changed size");
         return -1;
     }
     for (Py_ssize_t i = 0; i <= f->n; i++) {
@@ -501,22 +586,29 @@ static PyObject *Frame_fstable(Frame *f, PyObject *const *args, Py_ssize_t nargs
     return finish(f, args[1]);
 }
 
-/* getstate() -> ([x], [d], []): the filter states, for the Python side to take over */
-static PyObject *Frame_getstate(Frame *f, PyObject *unused) {
-    PyObject *xs = PyList_New(f->nf), *ds = PyList_New(f->nf);
-    if (!xs || !ds) { Py_XDECREF(xs); Py_XDECREF(ds); return NULL; }
-    for (Py_ssize_t i = 0; i < f->nf; i++) {
-        PyList_SET_ITEM(xs, i, PyFloat_FromDouble(f->x[i]));
-        PyList_SET_ITEM(ds, i, PyFloat_FromDouble(f->d[i]));
+static PyObject *floats(const double *v, Py_ssize_t n) {
+    PyObject *out = PyList_New(n);
+    if (!out) return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *x = PyFloat_FromDouble(v[i]);
+        if (!x) { Py_DECREF(out); return NULL; }
+        PyList_SET_ITEM(out, i, x);
     }
-    return Py_BuildValue("NN[]", xs, ds);
+    return out;
+}
+
+/* getstate() -> ([x], [d], [levels]): the filter states and button levels, for the Python side to take over */
+static PyObject *Frame_getstate(Frame *f, PyObject *unused) {
+    PyObject *xs = floats(f->x, f->nf), *ds = floats(f->d, f->nf), *ls = floats(f->lv, f->nl);
+    if (!xs || !ds || !ls) { Py_XDECREF(xs); Py_XDECREF(ds); Py_XDECREF(ls); return NULL; }
+    return Py_BuildValue("NNN", xs, ds, ls);
 }
 
 static PyMethodDef Frame_methods[] = {
     {"stable", (PyCFunction)Frame_stable, METH_O, "stable(limits): the steady frame (None: unclamped, a list)"},
     {"fstable", (PyCFunction)(void (*)(void))Frame_fstable, METH_FASTCALL,
      "fstable(events, limits): take the events, then the steady frame; None where they need the general way"},
-    {"getstate", (PyCFunction)Frame_getstate, METH_NOARGS, "getstate() -> (values, speeds, [])"},
+    {"getstate", (PyCFunction)Frame_getstate, METH_NOARGS, "getstate() -> (values, speeds, levels)"},
     {NULL, NULL, 0, NULL},
 };
 

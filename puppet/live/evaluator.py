@@ -14,8 +14,8 @@ transform and agree to rounding.
 
 Where the install built it (:mod:`puppet.live._frame`, a small C module), the steady frame of the scalar path runs
 compiled: the same operations on the same doubles in the same order, so the same coefficients bit for bit, at a
-small fraction of the cost (about 60 ns a channel once its event is taken). A mapping it takes (no buttons, x/y
-circles or priority combining) then stays on the scalar path at any size.
+small fraction of the cost (some 10-15 ns a channel and 40 ns an event taken). A mapping it takes (buttons,
+encoders and x/y circles included; not priority combining) then stays on the scalar path at any size.
 """
 
 from __future__ import annotations
@@ -156,8 +156,8 @@ def _pairs(chans: list[_Channel]) -> list[int]:
 
 
 def _native_fits(chans: list[_Channel], pair: list[int], combine: str) -> bool:
-    """Whether the compiled steady frame handles this mapping: no buttons, no x/y circles, add or max."""
-    return combine in ("add", "max") and all(ch.entry.button is None for ch in chans) and max(pair, default=-1) < 0
+    """Whether the compiled steady frame handles this mapping: any channels, combined by add or max."""
+    return combine in ("add", "max")
 
 
 # ------------------------------------------------------------------------------------------------- the state
@@ -216,7 +216,7 @@ class MappingState:
         self.path = path
         self.native = can_native and path == "scalar"
         """Whether the steady frame runs compiled (:mod:`puppet.live._frame`): on the scalar path, for a mapping
-        without buttons, x/y circles or priority combining, where the install built it."""
+        that does not combine by priority, where the install built it."""
         if self.path != "scalar":
             # like channels side by side, so that a stage is one call over a slice: smoothed ones first, buttons
             # after the rest of their part, each part by curve; the mapping's own order is kept within a run
@@ -633,11 +633,11 @@ class _ScalarFrame:
         if not self.use_native or self._code is None:
             return
         st = self.st
-        X, D, _ = self._getstate()
         spec = self._code[3]
+        X, D, L = self._getstate()
         fr = _native.Frame(
-            spec.chans, spec.comps, spec.points, spec.mode_max, self.bounded, st.raw, st._fast_any, st._frame,
-            np.zeros(st.k, _F32), X, D, self._on_limits, self._slow,
+            spec.chans, spec.comps, spec.points, spec.groups, spec.mode_max, self.bounded, st.raw, st._fast_any,
+            st._frame, st.pressed, st.latched, np.zeros(st.k, _F32), X, D, L, self._on_limits, self._slow,
         )  # fmt: skip
         self.native = fr
         self._getstate = fr.getstate
@@ -872,17 +872,21 @@ class _NativeSpec:
     """The table the compiled steady frame (:mod:`puppet.live._frame`) is made from, with the constants the
     generated steady code writes in (:func:`_shape_lines`, :func:`_late_lines`, :func:`_combine_lines`), the
     same doubles. ``chans``: per channel ``(flags, curve, filter index or -1, in_lo, in_scale, deadzone, its
-    gain, expo, out_lo, span, mid, half, c1 * tb, c2, tn, first point, points)``; ``comps``: per moved
-    component ``(j, ((channel, weight), ...))`` in the mapping's order; ``points``: the points curves' tables
-    end to end, ``(xs, ys)``."""
+    gain, expo, out_lo, span, mid, half, c1 * tb, c2, tn, first point, points, button level index or -1, its
+    rise and fall a frame)``; ``comps``: per moved component ``(j, ((channel, weight), ...))`` in the mapping's
+    order; ``points``: the points curves' tables end to end, ``(xs, ys)``; ``groups``: ``(a, b or -1, circle)``
+    in the order the generated code works the channels out (an x/y pair together, limited to the unit circle
+    where its entry is bipolar)."""
 
     chans: tuple
     comps: tuple
     points: tuple
+    groups: tuple
     mode_max: bool
 
 
 _NF_LO, _NF_SCALE, _NF_INVERT, _NF_DEADZONE, _NF_BIPOLAR, _NF_SMOOTH, _NF_SPEED = 1, 2, 4, 8, 16, 32, 64
+_NF_BUTTON, _NF_TOGGLE = 128, 256
 # the compiled frame's channel flags and curves (puppet/live/_frame.c)
 _NC_CURVES = {"linear": (0, 0), "expo": (1, 2), "s-curve": (3, 4), "points": (5, 5)}
 
@@ -892,6 +896,7 @@ def _native_spec(fr: _ScalarFrame, dt: float) -> _NativeSpec:
     st = fr.st
     chans = st.chans
     filt = {c: i for i, c in enumerate(fr.filt)}
+    levels = {c: i for i, c in enumerate(fr.buttons)}
     xs: list[float] = []
     ys: list[float] = []
     rows = []
@@ -912,20 +917,32 @@ def _native_spec(fr: _ScalarFrame, dt: float) -> _NativeSpec:
             npts = len(e.points)
         olo, ohi = e.output
         c1tb = c2 = tn = 0.0
+        up = dn = 0.0
+        if e.button is not None:
+            flags |= _NF_BUTTON | (_NF_TOGGLE if e.button == "toggle" else 0)
+            up, dn = _rates(e, dt)
         if e.smoothing is not None:
             c1, c2, tb, _tm, tn = dt_constants(e.smoothing, dt)
             flags |= _NF_SMOOTH | (_NF_SPEED if tb != 0.0 else 0)
             c1tb = c1 * tb
         rows.append(
             (flags, curve, filt.get(c, -1), float(lo), scale, dz, dzgain, ex, float(olo), float(ohi - olo),
-             (olo + ohi) / 2.0, (ohi - olo) / 2.0, c1tb, c2, tn, p0, npts)
+             (olo + ohi) / 2.0, (ohi - olo) / 2.0, c1tb, c2, tn, p0, npts, levels.get(c, -1), up, dn)
         )  # fmt: skip
     comps = []
     for j in range(st.k):
         terms = [(c, float(chans[c].weights[j])) for c in range(st.n) if chans[c].weights[j] != 0]
         if terms:
             comps.append((j, tuple(sorted(terms, key=lambda cw: chans[cw[0]].index))))
-    return _NativeSpec(tuple(rows), tuple(comps), (xs, ys), st.combine == "max")
+    groups, done = [], set()
+    for c, ch in enumerate(chans):  # as _scalar_source's body: a circle's pair together, at its first channel
+        if c in done:
+            continue
+        group = [c] if st.pair[c] < 0 else sorted((c, st.pair[c]))
+        done.update(group)
+        circle = len(group) == 2 and bool(ch.entry.bipolar)
+        groups.append((group[0], group[1] if len(group) == 2 else -1, int(circle)))
+    return _NativeSpec(tuple(rows), tuple(comps), (xs, ys), tuple(groups), st.combine == "max")
 
 
 def _box_bounds(fr: _ScalarFrame, dt: float) -> list[float]:

@@ -1,10 +1,12 @@
 """The compiled steady frame (puppet/live/_frame.c): once a mapping is steady it computes the frames in place of
 the generated scalar Python, and must give the same coefficients bit for bit, on random mappings that use
 every feature it takes (curves, exponents, points, input ranges, inverts, deadzones, bipolar inputs, One Euro
-with and without its speed term, poses, add and max combining, overflow), through resets, a new frame period
-and frames that need the general way."""
+with and without its speed term, poses, add and max combining, overflow, buttons with attack and release,
+toggles, encoders, x/y sticks in a circle), through resets, a new frame period and frames that need the general
+way."""
 
 import math
+import re
 import sys
 
 import numpy as np
@@ -15,7 +17,7 @@ from puppet.face.model import FaceModel
 from puppet.live.engine import Engine
 from puppet.live.evaluator import NATIVE, MappingState
 from puppet.live.mapping import parse_mapping
-from tests.puppet.live.test_paths import DT, POSES, K, fader_box, shaping_lines
+from tests.puppet.live.test_paths import DT, POSES, K, fader_box, random_events, random_mapping, shaping_lines
 
 pytestmark = pytest.mark.skipif(not NATIVE, reason="the compiled frame is not built in this install")
 
@@ -185,3 +187,42 @@ def test_the_compiled_frame_holds_no_references_it_should_not(model):
         assert run(frame, lim) is not None
         assert run(bad, lim) is None  # refused: nothing taken
     assert ([sys.getrefcount(v) for v in values], sys.getrefcount(frame), sys.getrefcount(bad)) == before
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_buttons_encoders_and_circles_run_compiled_the_same(model, seed):
+    """test_paths' random mappings (buttons with attack and release, toggles, encoders, x/y sticks limited to
+    the circle, poses, device filters), pick-up left out so that the state becomes steady."""
+    n = [4, 9, 16, 40][seed % 4]
+    text, controls = random_mapping(200 + seed, n, combine="max" if seed % 3 == 2 else "add")
+    text = re.sub(r'takeover = "pickup"\n', "", text)
+    events = random_events(seed, controls)
+    fast, slow, a, b = replay_both(model, text, events, 4.0)
+    assert fast.state.native and fast.state.steady and fast.state._impl.native is not None
+    assert a.tobytes() == b.tobytes()
+    np.testing.assert_array_equal(fast.state.evaluate(DT), slow.state.evaluate(DT))
+
+
+def test_the_compiled_frame_takes_a_gamepad_mapping(model):
+    """The shipped gamepad mapping (two buttons, a stick in a circle) runs compiled once steady, and a button
+    held, released and a stick pushed past the circle give what the generated Python gives."""
+    from puppet.live.mapping import load_mapping
+    from puppet.resources import mappings_dir
+
+    m = load_mapping(mappings_dir() / "gamepad_default.toml", k=K)
+    buttons = [e.controls[0] for e in m.entries if e.button is not None]
+    sticks = [e.controls for e in m.entries if e.circle]
+    assert buttons and sticks
+    axes = [c for e in m.entries if e.button is None for c in e.controls]
+    events = []
+    for f in range(150):
+        t = f * DT + 0.001
+        events += [ControlEvent("pad", c, 0.9 * math.sin(f / 9 + i), t) for i, c in enumerate(axes)]
+        if f % 40 in (5, 25):
+            events += [ControlEvent("pad", b, 1.0 if f % 40 == 5 else 0.0, t, "button") for b in buttons]
+    fast = Engine(model, m, native=True)
+    slow = Engine(model, m, native=False)
+    a = fast.replay(events, t0=0.0, seconds=2.5)
+    b = slow.replay(events, t0=0.0, seconds=2.5)
+    assert fast.state.native and fast.state._impl.native is not None
+    assert a.tobytes() == b.tobytes() and np.abs(np.diff(a, axis=0)).max() > 0

@@ -561,10 +561,8 @@ def test_the_path_follows_the_size_of_the_mapping():
     if NATIVE:  # the compiled steady frame costs little a channel at any size: the scalar path throughout
         large = MappingState(parse_mapping(fader_box(SCALAR_MAX_CHANNELS + 1)), K)
         assert large.path == "scalar" and large.native
-        buttons = (
-            fader_box(SCALAR_MAX_CHANNELS + 1) + '[[map]]\ncontrol = "b"\ntarget = "pc1"\nbutton = "momentary"\n'
-        )
-        assert MappingState(parse_mapping(buttons), K).path == "hybrid"  # not for the compiled frame
+        priority = fader_box(SCALAR_MAX_CHANNELS + 1).replace("version = 1", 'version = 1\ncombine = "priority"')
+        assert MappingState(parse_mapping(priority), K).path == "hybrid"  # not for the compiled frame
     with pytest.raises(ValueError, match="path"):
         MappingState(parse_mapping(fader_box(2)), K, path="gpu")
 
