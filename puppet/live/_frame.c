@@ -59,19 +59,38 @@ typedef struct {
     Py_ssize_t off_kind, off_control, off_value;
     float *out;
     Py_buffer view;
-    int have_view;
+    int have_view, ready;
 } Frame;
 
+/* the Python objects a Frame holds: the collector must see them, since its callbacks (bound methods of the
+ * Python frame that holds it) close a cycle */
+static int Frame_traverse(Frame *f, visitproc visit, void *arg) {
+    Py_VISIT(f->raw); Py_VISIT(f->routes); Py_VISIT(f->counter); Py_VISIT(f->copy); Py_VISIT(f->on_limits);
+    Py_VISIT(f->slow); Py_VISIT(f->lim); Py_VISIT(f->kind); Py_VISIT(f->evtype); Py_VISIT(f->pressed);
+    Py_VISIT(f->latched);
+    if (f->have_view) Py_VISIT(f->view.obj);
+    return 0;
+}
+
+static int Frame_clear(Frame *f) {
+    f->ready = 0;
+    Py_CLEAR(f->raw); Py_CLEAR(f->routes); Py_CLEAR(f->counter); Py_CLEAR(f->copy); Py_CLEAR(f->on_limits);
+    Py_CLEAR(f->slow); Py_CLEAR(f->lim); Py_CLEAR(f->kind); Py_CLEAR(f->evtype); Py_CLEAR(f->pressed);
+    Py_CLEAR(f->latched);
+    if (f->have_view) {
+        f->have_view = 0;
+        PyBuffer_Release(&f->view);
+    }
+    return 0;
+}
+
 static void Frame_dealloc(Frame *f) {
+    PyObject_GC_UnTrack(f);
+    Frame_clear(f);
     PyMem_Free(f->ch); PyMem_Free(f->cm); PyMem_Free(f->tc); PyMem_Free(f->tw); PyMem_Free(f->px);
     PyMem_Free(f->py); PyMem_Free(f->x); PyMem_Free(f->d); PyMem_Free(f->r); PyMem_Free(f->o); PyMem_Free(f->y);
     PyMem_Free(f->mx); PyMem_Free(f->mn); PyMem_Free(f->slot); PyMem_Free(f->val);
     PyMem_Free(f->s); PyMem_Free(f->ga); PyMem_Free(f->gb); PyMem_Free(f->gc); PyMem_Free(f->lv);
-    Py_XDECREF(f->pressed); Py_XDECREF(f->latched);
-    if (f->have_view) PyBuffer_Release(&f->view);
-    Py_XDECREF(f->raw); Py_XDECREF(f->routes); Py_XDECREF(f->counter); Py_XDECREF(f->copy);
-    Py_XDECREF(f->on_limits); Py_XDECREF(f->slow); Py_XDECREF(f->lim); Py_XDECREF(f->kind);
-    Py_XDECREF(f->evtype);
     Py_TYPE(f)->tp_free((PyObject *)f);
 }
 
@@ -110,6 +129,10 @@ static int Frame_init(Frame *f, PyObject *args, PyObject *kw) {
                           &PyList_Type, &raw, &routes, &PyList_Type, &counter, &PyList_Type, &pressed,
                           &PyList_Type, &latched, &b32, &X, &D, &L, &on_limits, &slow))
         return -1;
+    if (f->ch) {
+        PyErr_SetString(PyExc_RuntimeError, "a Frame is made once");
+        return -1;
+    }
     Py_ssize_t n = PySequence_Size(chans), nm = PySequence_Size(comps), nf = PySequence_Size(X);
     Py_ssize_t ng = PySequence_Size(groups), nl = PySequence_Size(L);
     if (n < 0 || nm < 0 || nf < 0 || ng < 0 || nl < 0) return -1;
@@ -151,8 +174,8 @@ static int Frame_init(Frame *f, PyObject *args, PyObject *kw) {
         h->li = item_n(t, 17); h->up = item_f(t, 18); h->dn = item_f(t, 19);
         Py_DECREF(t);
         if (PyErr_Occurred()) return -1;
-        if (h->filt >= nf || (h->curve == C_POINTS && h->np < 1) || h->li >= nl ||
-            ((h->flags & F_BUTTON) && h->li < 0)) {
+        if (h->filt >= nf || ((h->flags & F_SMOOTH) && h->filt < 0) || h->li >= nl ||
+            (h->curve == C_POINTS && (h->np < 1 || h->p0 < 0)) || ((h->flags & F_BUTTON) && h->li < 0)) {
             PyErr_SetString(PyExc_ValueError, "bad channel table");
             return -1;
         }
@@ -232,7 +255,14 @@ static int Frame_init(Frame *f, PyObject *args, PyObject *kw) {
     Py_INCREF(latched); f->latched = latched;
     Py_INCREF(on_limits); f->on_limits = on_limits;
     Py_INCREF(slow); f->slow = slow;
+    f->ready = 1;
     return 0;
+}
+
+static int unready(Frame *f) {
+    if (f->ready) return 0;
+    PyErr_SetString(PyExc_RuntimeError, "this Frame was not made (or was cleared)");
+    return -1;
 }
 
 /* np.interp for one value, as evaluator._interp */
@@ -471,7 +501,7 @@ static PyObject *finish(Frame *f, PyObject *lim) {
 
 /* stable(LIM): the steady frame on the raw values as they are */
 static PyObject *Frame_stable(Frame *f, PyObject *lim) {
-    if (bump(f) < 0 || read_raw(f) < 0) return NULL;
+    if (unready(f) < 0 || bump(f) < 0 || read_raw(f) < 0) return NULL;
     return finish(f, lim);
 }
 
@@ -509,10 +539,24 @@ static PyObject *Frame_fstable(Frame *f, PyObject *const *args, Py_ssize_t nargs
         PyErr_SetString(PyExc_TypeError, "fstable(events, limits)");
         return NULL;
     }
+    if (unready(f) < 0) return NULL;
     PyObject *seq = PySequence_Fast(args[0], "the events must be a sequence");
     if (!seq) return NULL;
     Py_ssize_t ne = PySequence_Fast_GET_SIZE(seq);
     PyObject **items = PySequence_Fast_ITEMS(seq);
+    if (ne && Py_TYPE(items[0]) != f->evtype) learn_type(f, Py_TYPE(items[0]));
+    if (PyList_Check(seq)) { /* events whose attributes run Python code get a tuple: a list could change */
+        for (Py_ssize_t i = 0; i < ne; i++) {
+            if (Py_TYPE(items[i]) != f->evtype) {
+                PyObject *t = PyList_AsTuple(seq);
+                Py_DECREF(seq);
+                if (!t) return NULL;
+                seq = t;
+                items = PySequence_Fast_ITEMS(seq);
+                break;
+            }
+        }
+    }
     if (ne > f->cap) {
         Py_ssize_t cap = ne * 2;
         Py_ssize_t *slot = (Py_ssize_t *)PyMem_Realloc(f->slot, (size_t)cap * sizeof(Py_ssize_t));
@@ -531,7 +575,6 @@ static PyObject *Frame_fstable(Frame *f, PyObject *const *args, Py_ssize_t nargs
     }
     Py_ssize_t taken = 0;
     int ok = 1;
-    if (ne && Py_TYPE(items[0]) != f->evtype) learn_type(f, Py_TYPE(items[0]));
     for (Py_ssize_t i = 0; i < ne && ok; i++) {
         PyObject *ev = items[i];
         const int direct = Py_TYPE(ev) == f->evtype;
@@ -599,6 +642,7 @@ static PyObject *floats(const double *v, Py_ssize_t n) {
 
 /* getstate() -> ([x], [d], [levels]): the filter states and button levels, for the Python side to take over */
 static PyObject *Frame_getstate(Frame *f, PyObject *unused) {
+    if (unready(f) < 0) return NULL;
     PyObject *xs = floats(f->x, f->nf), *ds = floats(f->d, f->nf), *ls = floats(f->lv, f->nl);
     if (!xs || !ds || !ls) { Py_XDECREF(xs); Py_XDECREF(ds); Py_XDECREF(ls); return NULL; }
     return Py_BuildValue("NNN", xs, ds, ls);
@@ -616,7 +660,10 @@ static PyTypeObject FrameType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "puppet.live._frame.Frame",
     .tp_basicsize = sizeof(Frame),
     .tp_dealloc = (destructor)Frame_dealloc,
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)Frame_traverse,
+    .tp_clear = (inquiry)Frame_clear,
+    .tp_free = PyObject_GC_Del,
     .tp_doc = "The steady scalar frame of one mapping at one period, compiled.",
     .tp_methods = Frame_methods,
     .tp_init = (initproc)Frame_init,

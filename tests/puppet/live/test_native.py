@@ -226,3 +226,44 @@ def test_the_compiled_frame_takes_a_gamepad_mapping(model):
     b = slow.replay(events, t0=0.0, seconds=2.5)
     assert fast.state.native and fast.state._impl.native is not None
     assert a.tobytes() == b.tobytes() and np.abs(np.diff(a, axis=0)).max() > 0
+
+
+def test_an_engine_that_ran_compiled_is_collected(model):
+    """The compiled frame holds the Python frame's callbacks, a cycle: the collector must see through it."""
+    import gc
+    import weakref
+
+    eng = Engine(model, parse_mapping(fader_box(8)))
+    frame = [ControlEvent("box", f"c{i}", 0.5, 0.0) for i in range(8)]
+    for f in range(3):
+        eng.step(frame, (f + 1) * DT)
+    assert eng.state._impl.native is not None
+    gone = weakref.ref(eng.state)
+    del eng
+    gc.collect()
+    assert gone() is None
+
+
+class OddEvent:
+    """An event of another class whose attributes are properties (Python code runs on each read)."""
+
+    def __init__(self, ev: ControlEvent) -> None:
+        self._ev = ev
+
+    device = property(lambda self: self._ev.device)
+    control = property(lambda self: self._ev.control)
+    value = property(lambda self: self._ev.value)
+    t = property(lambda self: self._ev.t)
+    kind = property(lambda self: self._ev.kind)
+
+
+def test_events_of_any_class_take_the_same_way_in(model):
+    """ControlEvents mixed with events of another class (their attributes read by getattr, the list copied
+    first), NaN among them: the same take as the generated Python."""
+    events = events_for(5, 8, 120)
+    mixed = [OddEvent(ev) if i % 3 == 0 else ev for i, ev in enumerate(events)]
+    fast, slow, a, b = replay_both(model, fader_box(8), mixed, 2.0)
+    assert fast.state._impl.native is not None
+    assert a.tobytes() == b.tobytes()
+    plain = Engine(model, parse_mapping(fader_box(8)), native=False).replay(events, t0=0.0, seconds=2.0)
+    assert a.tobytes() == plain.tobytes()
