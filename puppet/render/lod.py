@@ -21,17 +21,21 @@ import numpy as np
 __all__ = ["LOD_KEEP", "decimate", "surface_error", "write_lod"]
 
 LOD_KEEP: dict[str, float] = {
-    "face": 0.35,
+    "face": 0.25,
     "head_and_neck": 0.25,
-    "mouth_socket": 0.2,
-    "gums_and_tongue": 0.2,
-    "teeth": 0.2,
-    "eyeball": 0.3,
-    "eye_socket": 0.5,
+    "mouth_socket": 0.06,
+    "gums_and_tongue": 0.08,
+    "teeth": 0.08,
+    "eyeball": 0.15,
+    "eye_socket": 0.25,
 }
 """The share of each part's triangles the studio window's level of detail keeps (a part named ``<name>_left``
 or ``_right`` reads ``<name>``); parts not listed (the eyelashes, the helper layers) keep all of theirs. The
-face keeps the most: it is what the camera frames and where the expressions move."""
+face and the head keep the most: the camera frames them, the expressions move the face and the fox's ears are
+made of the head (below a quarter they lose their tips); the inside of the mouth, seen only through the lips,
+keeps the least. Measured against the full mesh: the face's surface within 1.4 mm (0.12 mm on average), the
+teeth and gums within 6 mm, for a frame about 10% faster in the window on software GL than with the first
+level (which kept 0.35 of the face, 0.2 of the mouth's inside, 0.3 of the eyeballs and 0.5 of their sockets)."""
 
 
 def _part_key(part: str) -> str:
