@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +54,38 @@ def next_scale(scale: float, fps: float, target: float = TARGET_FPS, floor: floa
     else:
         return scale
     return float(min(1.0, max(floor, round(new / 0.05) * 0.05)))
+
+
+@dataclass
+class ScaleGovernor:
+    """The face views' resolution, chosen from the frame rates measured at each: :func:`next_scale`'s steps,
+    except that a step down is not taken where a lower resolution was measured no faster (on a software
+    rasteriser whose cost goes with the triangles rather than the pixels, drawing the views smaller and
+    stretching them can cost what it saves), and a higher resolution measured about as fast is gone back to.
+    What was measured is forgotten after ``memory`` steps, so a change of load is found again."""
+
+    target: float = TARGET_FPS
+    floor: float = MIN_SCALE
+    memory: int = 20
+    seen: dict[float, tuple[float, int]] = field(default_factory=dict)
+    steps: int = 0
+
+    def step(self, scale: float, fps: float) -> float:
+        """The next resolution, ``fps`` having been measured at ``scale``."""
+        if fps <= 0:
+            return scale
+        self.steps += 1
+        self.seen[round(scale, 2)] = (fps, self.steps)
+        self.seen = {s: v for s, v in self.seen.items() if self.steps - v[1] <= self.memory}
+        higher = [s for s, (f, _) in self.seen.items() if s > scale + 1e-9 and f >= 0.95 * fps]
+        if higher:  # as fast with more pixels: the sharper picture
+            return max(higher)
+        new = next_scale(scale, fps, self.target, self.floor)
+        if new < scale:
+            lower = [f for s, (f, _) in self.seen.items() if s <= new + 1e-9]
+            if lower and max(lower) < 1.05 * fps:  # measured: drawing smaller does not pay here
+                return scale
+        return new
 
 
 @dataclass
@@ -225,6 +257,7 @@ class StudioWindow:
         self.running = True
         self.frames_drawn = 0
         self._fps = 0.0
+        self._governor = ScaleGovernor()
         self._fps_t = clock()
         self._fps_n = 0
         self._last = clock()
@@ -948,7 +981,7 @@ class StudioWindow:
             self._fps = self._fps_n / (now - self._fps_t)
             self._fps_t, self._fps_n = now, 0
             if self.adaptive:
-                self.render_scale = next_scale(self.render_scale, self._fps)
+                self.render_scale = self._governor.step(self.render_scale, self._fps)
 
     def run(self, seconds: float | None = None, max_frames: int | None = None) -> int:
         """The interactive loop, until the window closes (or ``seconds`` / ``max_frames`` run out)."""
