@@ -7,7 +7,8 @@ cd "$(dirname "$0")/.."
 # xvfb for the real-window tests; Mesa (llvmpipe) for OpenGL through EGL offscreen and GLX in Xvfb
 # jackd2 and libasound2 for MIDI through python-rtmidi on a JACK dummy server
 # chromium for the three.js playback test (headless, through puppeteer-core from tools/package.json)
-SYSTEM_PACKAGES=(xvfb xauth libegl1 libegl-mesa0 libgl1 libglx-mesa0 libgl1-mesa-dri jackd2 libasound2 chromium)
+# gcc for the engine's compiled steady frame (puppet/live/_frame.c, built by the install)
+SYSTEM_PACKAGES=(xvfb xauth libegl1 libegl-mesa0 libgl1 libglx-mesa0 libgl1-mesa-dri jackd2 libasound2 chromium gcc)
 
 if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
   missing=()
@@ -24,6 +25,11 @@ PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[test,opensim]"
+# the compiled frame is optional for a user, not for the tests: where a C compiler is, it must have been built
+if command -v cc >/dev/null 2>&1 && ! .venv/bin/python -c "import puppet.live._frame" 2>/dev/null; then
+  echo "puppet/live/_frame.c was not built though a C compiler is here: see the pip install output" >&2
+  exit 1
+fi
 # Blender as a Python module for the .glb import test, in an environment of its own (bpy pins numpy below 2);
 # FACEPUPPET_BLENDER=0 skips it, and so does a Python bpy has no wheel for
 if [ "${FACEPUPPET_BLENDER:-1}" != 0 ] && "$PY" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import pytest
 
+from puppet.live.evaluator import NATIVE
+
 pytestmark = pytest.mark.system
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -152,7 +154,7 @@ def test_installed_copy_and_shipped_files(venv: Path, tmp_path: Path):
     proc = _run([_python(venv), "-c", PROBE], tmp_path, env=_clean_env())
     assert proc.returncode == 0, _output(proc)
     found = json.loads(proc.stdout.strip().splitlines()[-1])
-    if shutil.which("cc") or shutil.which("gcc"):  # the compiled steady frame is built into the wheel
+    if NATIVE:  # built here, so built into the wheel too
         assert found["native"] and _inside(found["native"], venv), f"the compiled frame is {found['native']}"
     for key in ("puppet", "devices", "mappings", "data"):
         assert _inside(found[key], venv) and not _inside(found[key], ROOT), f"{key} is {found[key]}, not in {venv}"

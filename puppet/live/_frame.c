@@ -55,6 +55,7 @@ typedef struct {
     int boxed;
     double rm, rr;
     PyObject *raw, *routes, *counter, *copy, *on_limits, *slow, *lim, *kind;
+    PyTypeObject *tried;  /* the last event class looked at (once per class, not per frame) */
     PyTypeObject *evtype; /* the event class whose slots are read directly, and where: */
     Py_ssize_t off_kind, off_control, off_value;
     float *out;
@@ -66,7 +67,8 @@ typedef struct {
  * Python frame that holds it) close a cycle */
 static int Frame_traverse(Frame *f, visitproc visit, void *arg) {
     Py_VISIT(f->raw); Py_VISIT(f->routes); Py_VISIT(f->counter); Py_VISIT(f->copy); Py_VISIT(f->on_limits);
-    Py_VISIT(f->slow); Py_VISIT(f->lim); Py_VISIT(f->kind); Py_VISIT(f->evtype); Py_VISIT(f->pressed);
+    Py_VISIT(f->slow); Py_VISIT(f->lim); Py_VISIT(f->kind); Py_VISIT(f->evtype); Py_VISIT(f->tried);
+    Py_VISIT(f->pressed);
     Py_VISIT(f->latched);
     if (f->have_view) Py_VISIT(f->view.obj);
     return 0;
@@ -75,7 +77,8 @@ static int Frame_traverse(Frame *f, visitproc visit, void *arg) {
 static int Frame_clear(Frame *f) {
     f->ready = 0;
     Py_CLEAR(f->raw); Py_CLEAR(f->routes); Py_CLEAR(f->counter); Py_CLEAR(f->copy); Py_CLEAR(f->on_limits);
-    Py_CLEAR(f->slow); Py_CLEAR(f->lim); Py_CLEAR(f->kind); Py_CLEAR(f->evtype); Py_CLEAR(f->pressed);
+    Py_CLEAR(f->slow); Py_CLEAR(f->lim); Py_CLEAR(f->kind); Py_CLEAR(f->evtype); Py_CLEAR(f->tried);
+    Py_CLEAR(f->pressed);
     Py_CLEAR(f->latched);
     if (f->have_view) {
         f->have_view = 0;
@@ -514,10 +517,13 @@ static Py_ssize_t slot_offset(PyTypeObject *tp, const char *name) {
     return m->offset;
 }
 
-/* the events' class: read its slots directly when it has them all and no __getattribute__ of its own */
+/* the events' class: read its slots directly when it has them all and no __getattribute__ of its own (each
+ * class is looked at once) */
 static void learn_type(Frame *f, PyTypeObject *tp) {
-    if (f->evtype == tp) return;
-    Py_XSETREF(f->evtype, NULL);
+    if (f->evtype == tp || f->tried == tp) return;
+    Py_INCREF(tp);
+    Py_XSETREF(f->tried, tp);
+    if (f->evtype) return; /* the class learnt first keeps its direct reads; another is read by getattr */
     if (tp->tp_getattro != PyObject_GenericGetAttr) return;
     Py_ssize_t k = slot_offset(tp, "kind"), c = slot_offset(tp, "control"), v = slot_offset(tp, "value");
     if (k < 0 || c < 0 || v < 0) return;

@@ -155,11 +155,6 @@ def _pairs(chans: list[_Channel]) -> list[int]:
     return pair
 
 
-def _native_fits(chans: list[_Channel], pair: list[int], combine: str) -> bool:
-    """Whether the compiled steady frame handles this mapping: any channels, combined by add or max."""
-    return combine in ("add", "max")
-
-
 # ------------------------------------------------------------------------------------------------- the state
 
 
@@ -210,7 +205,7 @@ class MappingState:
                     w = np.array(pose_vecs.get(tg[5:], np.zeros(k)), dtype=np.float64).reshape(k)
                 chans.append(_Channel(e, j, len(chans), w))
         self.n = n = len(chans)
-        can_native = native and NATIVE and _native_fits(chans, _pairs(chans), self.combine)
+        can_native = native and NATIVE and self.combine != "priority"  # it takes any channels, add or max
         if path == "auto":
             path = "scalar" if n <= SCALAR_MAX_CHANNELS or can_native else "hybrid"
         self.path = path

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from puppet.diskcache import cache_dir
+from puppet.diskcache import cache_dir, code_digest
 from puppet.face.model import FaceModel
 
 __all__ = ["cache_dir", "cached_face", "cached_fit"]
@@ -45,11 +45,7 @@ _FIT_CODE = (
 def _fingerprint() -> str:
     """A digest of the code that fits a model and of the shipped rig it fits on: any change fits again (worked
     out once a process: the code does not change under a running program)."""
-    root = Path(__file__).resolve().parents[2]
-    h = hashlib.sha256(f"schema {SCHEMA}".encode())
-    for rel in _FIT_CODE:
-        path = root / rel
-        h.update(path.read_bytes() if path.is_file() else rel.encode())
+    h = hashlib.sha256(f"schema {SCHEMA}|{code_digest(*_FIT_CODE)}".encode())
     from puppet.resources import data_path
 
     rig = data_path("ict_head.npz")

@@ -155,7 +155,7 @@ class FaceRenderer:
         ]
         self._tf_rb = ctx.renderbuffer((1, 1), 4)
         self._tf_fbo = ctx.framebuffer(color_attachments=[self._tf_rb])
-        self._build(model)
+        self._build(model, cache=True)
         lo, hi = self.mesh.bounds()
         self.camera = Camera.framing(lo, hi, aspect=0.9)
 
@@ -247,13 +247,14 @@ class FaceRenderer:
     def _wire_texels(self) -> np.ndarray:
         return self.mesh.wire_basis().transpose(1, 0, 2).reshape(-1, 3)  # (M (k+1), 3)
 
-    def _build(self, model: FaceModel) -> None:
-        """(Re)make the mesh and every per-face GPU object for ``model``."""
+    def _build(self, model: FaceModel, cache: bool = False) -> None:
+        """(Re)make the mesh and every per-face GPU object for ``model`` (with ``cache``, its tangent frames and
+        painted map kept on disk for the next session: the faces a renderer opens on, not each edit)."""
         if model.k > MAX_COMPONENTS:
             raise ValueError(f"the renderer takes up to {MAX_COMPONENTS} components; this model has {model.k}")
         self._release_objects()
         self.model = model
-        self.mesh = FaceMesh.from_model(model, self._layout, self._levels, lod=self._lod)
+        self.mesh = FaceMesh.from_model(model, self._layout, self._levels, lod=self._lod, cache=cache)
         mesh = self.mesh
         ctx = self.ctx
         surface_texels = self._surface_texels()
@@ -313,7 +314,7 @@ class FaceRenderer:
         gap = np.linalg.norm(mesh.S[: mesh.n_markers] @ mesh.mean - mesh.mean, axis=1).max() if n_surf else 0.0
         self._overlay_bias = float(gap) + 2.0 / unit_mm(mesh.units)
         self._blended = {"surface": None, "wire": None}
-        self._paint_uniforms(cache=True)
+        self._paint_uniforms(cache=cache)
 
     def _paint(self) -> np.ndarray:
         """Static per-vertex data: the rest-face position the painted eyes, brows and lips are drawn in, and how

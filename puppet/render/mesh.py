@@ -390,7 +390,7 @@ class FaceMesh:
         return self.marker_vertices is not None
 
     @classmethod
-    def _from_mesh_face(cls, model: FaceModel, lod: bool = False) -> FaceMesh:
+    def _from_mesh_face(cls, model: FaceModel, lod: bool = False, cache: bool = False) -> FaceMesh:
         """The surface of a mesh face: its own vertices and triangles (``S`` the identity), the bound vertices as
         its markers, shown in the marker frame and units when the face file carries the alignment. With ``lod``
         a rig face draws its rig's level of detail (:func:`puppet.render.rig.lod_triangles`)."""
@@ -450,7 +450,7 @@ class FaceMesh:
             mesh.frame_box = (np.asarray(box[0], dtype=np.float64), np.asarray(box[1], dtype=np.float64))
         if lod and rig is not None and faces_in is rig.triangles and rig.lod is not None:
             mesh.shading_triangles, mesh.triangles = faces, np.asarray(rig.lod, dtype=np.int64)
-        mesh.set_model(model, cache=True)
+        mesh.set_model(model, cache=cache)
         return mesh
 
     @classmethod
@@ -462,15 +462,17 @@ class FaceMesh:
         corners: Iterable[str] | None = None,
         interpolate: bool = True,
         lod: bool = False,
+        cache: bool = False,
     ) -> FaceMesh:
         """Build the mesh of a model, matching the layout's markers to the model's by name.
 
         ``corners`` names boundary markers that stay sharp (default: the layout's "mouth_corners" region, so
         the lips meet at a point as they do on a face); ``interpolate`` puts the surface through the markers.
-        ``lod`` draws a rig face at its rig's level of detail (fewer triangles, the same vertices and normals).
+        ``lod`` draws a rig face at its rig's level of detail (fewer triangles, the same vertices and normals);
+        ``cache`` keeps its tangent frames on disk for the next session (a face one opens on, not each edit).
         """
         if (model.metadata or {}).get("kind") == "mesh":
-            return cls._from_mesh_face(model, lod=lod)
+            return cls._from_mesh_face(model, lod=lod, cache=cache)
         layout = resolve_layout(model, layout)
         m = model.dim // 3
         to_model = _model_marker_map(model, layout)
@@ -512,7 +514,7 @@ class FaceMesh:
             S = (Lf @ S_loop).toarray() @ np.linalg.inv(L0)
             S[np.abs(S) < 1e-12] = 0.0
             mesh.S = sp.csr_matrix(S)
-        mesh.set_model(model, cache=True)
+        mesh.set_model(model, cache=cache)
         return mesh
 
     def set_model(self, model: FaceModel, cache: bool = False) -> None:

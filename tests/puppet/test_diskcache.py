@@ -84,3 +84,15 @@ def test_a_heads_tangent_operators_and_paint_come_back_exactly(tmp_path, monkeyp
     assert len(list(tmp_path.glob("paint.*.npz"))) == 1
     cached_paint_map(head)  # another skin, another map
     assert len(list(tmp_path.glob("paint.*.npz"))) == 2
+
+
+def test_a_mesh_keeps_its_tangent_frames_only_when_asked(tmp_path, monkeypatch):
+    """The faces a renderer opens on are kept; a face rebuilt for an edit is not (no entry per stroke)."""
+    monkeypatch.setenv("FACEPUPPET_CACHE", str(tmp_path))
+    face = rig_face()
+    FaceMesh.from_model(face)
+    assert not list(tmp_path.glob("tangents.*.npz"))
+    kept = FaceMesh.from_model(face, cache=True)
+    assert len(list(tmp_path.glob("tangents.*.npz"))) == 1
+    again = FaceMesh.from_model(face, cache=True)
+    assert (again.G_u != kept.G_u).nnz == 0 and len(list(tmp_path.glob("tangents.*.npz"))) == 1
