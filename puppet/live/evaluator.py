@@ -693,6 +693,32 @@ class _ScalarFrame:
         return self._code[2] if self._code else ""
 
 
+def _groups(st: MappingState) -> list[list[int]]:
+    """The channels in the order a steady frame works them out: each alone, or an x/y circle's two together at
+    the first of them (the generated code and the compiled frame both follow it)."""
+    out: list[list[int]] = []
+    done: set[int] = set()
+    for c in range(st.n):
+        if c not in done:
+            group = [c] if st.pair[c] < 0 else sorted((c, st.pair[c]))
+            done.update(group)
+            out.append(group)
+    return out
+
+
+def _terms(st: MappingState) -> list[list[tuple[int, float]]]:
+    """Per component, the channels that move it and their weights, in the mapping's order (the order their
+    contributions are added or compared in)."""
+    chans = st.chans
+    return [
+        sorted(
+            ((c, float(ch.weights[j])) for c, ch in enumerate(chans) if ch.weights[j] != 0),
+            key=lambda cw: chans[cw[0]].index,
+        )
+        for j in range(st.k)
+    ]
+
+
 def _scalar_source(fr: _ScalarFrame, dt: float) -> tuple[str, dict[str, object]]:
     """Python source of ``_make(state) -> (transient, stable, fstable, getstate)`` for this mapping at period
     ``dt``, and the named constants it uses.
@@ -717,9 +743,7 @@ def _scalar_source(fr: _ScalarFrame, dt: float) -> tuple[str, dict[str, object]]
     fconst = {c: dt_constants(chans[c].entry.smoothing, dt) for c in filt}
     rates = {c: _rates(chans[c].entry, dt) for c in buttons}
     cells = [f"x{c}" for c in filt] + [f"d{c}" for c in filt] + [f"l{c}" for c in buttons]
-    terms_of = {
-        j: [(c, float(chans[c].weights[j])) for c in range(n) if chans[c].weights[j] != 0] for j in range(k)
-    }
+    terms_of = dict(enumerate(_terms(st)))
     moved = [j for j in range(k) if terms_of[j]]
     uses = [sum(1 for j in moved for c, _ in terms_of[j] if c == cc) for cc in range(n)]
 
@@ -753,17 +777,12 @@ def _scalar_source(fr: _ScalarFrame, dt: float) -> tuple[str, dict[str, object]]
             w(2, "FR[0] += 1")
             if n:
                 w(2, "".join(f"r{c}, " for c in range(n)) + "_sink = R")
-        done: set[int] = set()
-        for c, ch in enumerate(chans):
-            if c in done:
-                continue
-            group = [c] if st.pair[c] < 0 else sorted((c, st.pair[c]))
-            done.update(group)
+        for group in _groups(st):
             for g in group:
                 # numbers only: no text of the mapping file ever enters generated code, not even a comment
                 w(2, f"# channel {g}: control {chans[g].j} of entry {chans[g].index}")
                 _shape_lines(src, chans[g], g, steady, paired=len(group) == 2)
-            e = ch.entry
+            e = chans[group[0]].entry
             if len(group) == 2 and e.bipolar:
                 a, b = group
                 lo, hi = e.output
@@ -781,7 +800,7 @@ def _scalar_source(fr: _ScalarFrame, dt: float) -> tuple[str, dict[str, object]]
             if steady and len(t) == 1 and t[0][1] == 1.0 and uses[t[0][0]] == 1 and st.combine != "priority":
                 name[j] = f"o{t[0][0]}"  # the channel's own output is the component
             else:
-                _combine_lines(src, sorted(t, key=lambda cw: chans[cw[0]].index), j, st.combine, steady, prios)
+                _combine_lines(src, t, j, st.combine, steady, prios)
                 name[j] = f"y{j}"
         listing = "[" + ", ".join(name.get(j, "0.0") for j in range(k)) + "]"
         guard = " + ".join(name[j] for j in moved) or "0.0"
@@ -887,7 +906,7 @@ _NC_CURVES = {"linear": (0, 0), "expo": (1, 2), "s-curve": (3, 4), "points": (5,
 
 
 def _native_spec(fr: _ScalarFrame, dt: float) -> _NativeSpec:
-    """The compiled frame's table for this mapping at period ``dt`` (a mapping :func:`_native_fits`)."""
+    """The compiled frame's table for this mapping at period ``dt`` (one that does not combine by priority)."""
     st = fr.st
     chans = st.chans
     filt = {c: i for i, c in enumerate(fr.filt)}
@@ -924,19 +943,11 @@ def _native_spec(fr: _ScalarFrame, dt: float) -> _NativeSpec:
             (flags, curve, filt.get(c, -1), float(lo), scale, dz, dzgain, ex, float(olo), float(ohi - olo),
              (olo + ohi) / 2.0, (ohi - olo) / 2.0, c1tb, c2, tn, p0, npts, levels.get(c, -1), up, dn)
         )  # fmt: skip
-    comps = []
-    for j in range(st.k):
-        terms = [(c, float(chans[c].weights[j])) for c in range(st.n) if chans[c].weights[j] != 0]
-        if terms:
-            comps.append((j, tuple(sorted(terms, key=lambda cw: chans[cw[0]].index))))
-    groups, done = [], set()
-    for c, ch in enumerate(chans):  # as _scalar_source's body: a circle's pair together, at its first channel
-        if c in done:
-            continue
-        group = [c] if st.pair[c] < 0 else sorted((c, st.pair[c]))
-        done.update(group)
-        circle = len(group) == 2 and bool(ch.entry.bipolar)
-        groups.append((group[0], group[1] if len(group) == 2 else -1, int(circle)))
+    comps = [(j, tuple(t)) for j, t in enumerate(_terms(st)) if t]
+    groups = []
+    for g in _groups(st):  # (a, b or -1, whether the pair is held to the unit circle: a bipolar x/y entry)
+        pair = len(g) == 2
+        groups.append((g[0], g[1] if pair else -1, int(pair and bool(chans[g[0]].entry.bipolar))))
     return _NativeSpec(tuple(rows), tuple(comps), (xs, ys), tuple(groups), st.combine == "max")
 
 
