@@ -40,7 +40,7 @@ from puppet.render.paint import cached_paint_map, paint_map, rig_materials
 from puppet.render.rig import unit_mm
 from puppet.render.shader_source import shader_source, with_defines
 
-__all__ = ["DEFAULT_BACKGROUND", "MAX_COMPONENTS", "MODES", "FaceRenderer", "Studio", "software_gl"]
+__all__ = ["DEFAULT_BACKGROUND", "MAX_COMPONENTS", "MODES", "FaceRenderer", "Studio", "gl_flush", "software_gl"]
 
 MAX_COMPONENTS = 64
 """Most coefficients a renderer takes (the size of the shader's uniform array)."""
@@ -85,6 +85,35 @@ def software_gl(ctx: moderngl.Context) -> bool:
     return any(word in name for word in ("llvmpipe", "softpipe", "swiftshader"))
 
 
+_GL_FLUSH: list = []
+
+
+def gl_flush() -> bool:
+    """Hand the GL commands issued so far to the driver without waiting for them (``glFlush``), so that a
+    software rasteriser draws them on its own threads while Python goes on with the frame; False where no GL
+    library was found to call (moderngl 5 has no flush of its own; glvnd dispatches to the current context)."""
+    if not _GL_FLUSH:
+        import ctypes
+        import ctypes.util
+
+        fn = None
+        for name in ("libGL.so.1", "libOpenGL.so.0", ctypes.util.find_library("GL")):
+            if not name:
+                continue
+            try:
+                fn = ctypes.CDLL(name).glFlush
+            except (OSError, AttributeError):
+                continue
+            fn.restype, fn.argtypes = None, []
+            break
+        _GL_FLUSH.append(fn)
+    fn = _GL_FLUSH[0]
+    if fn is None:
+        return False
+    fn()
+    return True
+
+
 class FaceRenderer:
     """One face model on the GPU: its basis uploaded once, drawn as a lit surface or the marker wireframe.
 
@@ -123,6 +152,9 @@ class FaceRenderer:
         self._max_tex = int(ctx.info.get("GL_MAX_TEXTURE_SIZE", 8192))
         self._coeffs = np.zeros(MAX_COMPONENTS, dtype=np.float32)
         self._blended: dict[str, bytes | None] = {"surface": None, "wire": None}
+        self.drawn_box: tuple[np.ndarray, np.ndarray] | None = None
+        """(lo, hi) model-space corners of the box around the surface vertices of the last numpy blend (None
+        until one, or where the blend runs on the GPU): where on screen the head can be, for the studio."""
         self._paint_tex: moderngl.Texture | None = None
         self._rig = None
         self._detail_progs: dict[int, moderngl.Program] = {}
@@ -226,6 +258,7 @@ class FaceRenderer:
         block = texels[: n * 3 * (k + 1)].reshape(n, k + 1, 9)[used]  # (U, k+1, 9)
         self._cpu_rows = np.ascontiguousarray(block.transpose(1, 0, 2).reshape(k + 1, -1), dtype=np.float32)
         self._cpu_out = np.zeros((n, 6), dtype=np.float32)
+        self._cpu_drawn = np.zeros((len(used), 6), dtype=np.float32)
         self._cpu_c = np.zeros(k + 1, dtype=np.float32)
         self._cpu_c[k] = 1.0
 
@@ -236,10 +269,22 @@ class FaceRenderer:
         # einsum's own loop, not BLAS: a BLAS worker thread left spinning after the product takes a core from
         # the software rasteriser for the rest of the frame (a third of the frame rate, measured)
         flat = np.einsum("i,ij->j", self._cpu_c, self._cpu_rows)
-        block = flat.reshape(-1, 3, 3)
+        block = flat.reshape(-1, 9)  # per drawn vertex: position, tangent u, tangent v
+        rows = self._cpu_drawn
+        rows[:, :3] = block[:, :3]
+        u, v = block[:, 3:6], block[:, 6:9]
+        # their cross product, the normal, written in place (np.cross costs more than the blend itself here)
+        for i, (a, b) in enumerate(((1, 2), (2, 0), (0, 1))):
+            np.multiply(u[:, a], v[:, b], out=rows[:, 3 + i])
+            rows[:, 3 + i] -= u[:, b] * v[:, a]
         out = self._cpu_out
-        out[self._cpu_used, :3] = block[:, 0]
-        out[self._cpu_used, 3:] = np.cross(block[:, 1], block[:, 2])
+        out[self._cpu_used] = rows
+        if len(rows):  # column by column: a reduction down the (U, 6) array's first axis is ten times slower
+            cols = [rows[:, i] for i in range(3)]
+            self.drawn_box = (
+                np.array([c.min() for c in cols], np.float64),
+                np.array([c.max() for c in cols], np.float64),
+            )
         # fresh storage each frame, so the upload does not wait for the rasteriser to finish the last frame
         self._surface_vbo.orphan(out.nbytes)
         self._surface_vbo.write(out)
@@ -314,6 +359,7 @@ class FaceRenderer:
         gap = np.linalg.norm(mesh.S[: mesh.n_markers] @ mesh.mean - mesh.mean, axis=1).max() if n_surf else 0.0
         self._overlay_bias = float(gap) + 2.0 / unit_mm(mesh.units)
         self._blended = {"surface": None, "wire": None}
+        self.drawn_box = None
         self._paint_uniforms(cache=cache)
 
     def _paint(self) -> np.ndarray:

@@ -30,6 +30,10 @@ FOLLOW = (0.45, 0.70, 0.95, 1.0)
 TEXT = (0.92, 0.93, 0.95, 1.0)
 DIM = (0.62, 0.65, 0.70, 1.0)
 SELECT = (0.98, 0.85, 0.35, 1.0)
+VIEW_BG = (0.22, 0.24, 0.28)
+"""The face views' background (sRGB), the colour the whole window is cleared to before the panel is drawn over
+it: a clear of part of a framebuffer costs a software rasteriser a draw over its pixels, a whole one next to
+nothing (each view its own tint, as before, cost 3.5 ms a frame)."""
 EDIT_SHOW_SIGMA = 2.0
 """While a component is being edited, the new face shows it at this many sigma so its displacement can be seen."""
 PICK_RADIUS = 14.0
@@ -228,6 +232,9 @@ class StudioWindow:
         # on software GL a window draws rig faces at their level of detail and scales its face views to hold
         # the frame rate (pictures and videos, drawn offscreen, keep every triangle and pixel)
         self.adaptive = software_gl(self.ctx) and not offscreen if adaptive is None else bool(adaptive)
+        self.overlap = self.adaptive
+        """Whether a frame hands the heads to the GL driver (``glFlush``) before laying out the panel, so that a
+        software rasteriser draws them on its own threads meanwhile (on when ``adaptive``)."""
         self.render_scale = 1.0
         """The resolution the face views are drawn at, as a fraction of the window's: 1 draws every pixel; below
         1 the views are drawn smaller and stretched over their viewports. Adjusted every half second while
@@ -659,6 +666,8 @@ class StudioWindow:
         """Draw one frame into the window's back buffer."""
         import moderngl
 
+        from puppet.render.gl import gl_flush
+
         ctx = self.ctx
         w, h = self.size
         if self.editor.revision != self._revision:
@@ -681,28 +690,19 @@ class StudioWindow:
             fbo.use()
         else:
             self.target.use()
-            ctx.viewport = (0, 0, w, h)
-            ctx.clear(*PANEL_BG[:3], 1.0, depth=1.0)
+        ctx.viewport = (0, 0, w, h)
+        ctx.clear(*VIEW_BG, 1.0, depth=1.0)
         views = []
         for side, renderer, coeffs in faces:
             vp = self.viewport(side)
             if scale < 1.0:
                 vp = tuple(max(1, round(v * scale)) if i >= 2 else round(v * scale) for i, v in enumerate(vp))
             views.append(vp)
-            bg = (0.22, 0.24, 0.28) if side == "left" else (0.24, 0.23, 0.27)
-            ctx.clear(*bg, 1.0, depth=1.0, viewport=vp)
             renderer.draw(coeffs, vp, self.cameras[side], draw_as, markers, pose=poses[side])
         ctx.disable(moderngl.DEPTH_TEST)
-        if scale < 1.0:  # stretch the small views over the window's
-            self.target.use()
-            ctx.viewport = (0, 0, w, h)
-            ctx.clear(*PANEL_BG[:3], 1.0)
-            tex.use(0)
-            for side, (x, y, vw, vh) in zip(("left", "right"), views, strict=True):
-                ctx.viewport = self.viewport(side)
-                up["u_source"].value = (x / w, y / h, vw / w, vh / h)
-                up_vao.render(moderngl.TRIANGLES, vertices=3)
-            ctx.viewport = (0, 0, w, h)
+        if self.overlap:
+            # the heads go to the rasteriser's threads now, and the panel below is laid out while they draw
+            gl_flush()
         self._draw_timeline()
         self._draw_panel()
         self._draw_status()
@@ -710,7 +710,55 @@ class StudioWindow:
             self._draw_edit_hints()
         if self.show_help:
             self._draw_help()
+        if scale < 1.0:  # stretch the small views over the window's: only where a head is, the rest is cleared
+            self.target.use()
+            ctx.viewport = (0, 0, w, h)
+            ctx.clear(*VIEW_BG, 1.0)
+            tex.use(0)
+            for (side, renderer, _), (x, y, vw, vh) in zip(faces, views, strict=True):
+                full = self.viewport(side)
+                X, Y, W, H = full
+                rect = self._head_rect(side, renderer, poses[side], scale) if draw_as == "surface" else full
+                if rect[2] <= 0 or rect[3] <= 0:
+                    continue
+                rx, ry, rw, rh = rect
+                ctx.viewport = rect
+                # the rectangle's part of the small view, and the view itself (sampling stays inside it)
+                sx, sy = x + (rx - X) * vw / W, y + (ry - Y) * vh / H
+                up["u_source"].value = (sx / w, sy / h, rw * vw / W / w, rh * vh / H / h)
+                up["u_clamp"].value = ((x + 0.5) / w, (y + 0.5) / h, (x + vw - 0.5) / w, (y + vh - 0.5) / h)
+                up_vao.render(moderngl.TRIANGLES, vertices=3)
+            ctx.viewport = (0, 0, w, h)
         self.overlay.flush(w, h)
+
+    def _head_rect(self, side: str, renderer, pose: np.ndarray | None, scale: float) -> tuple[int, int, int, int]:
+        """The window pixels (x, y, w, h, GL style) of ``side``'s view that its head can cover this frame: the
+        box around the vertices it drew, projected, a few pixels wider and cut to the view (the whole view when
+        the renderer knows no box or a corner is behind the camera). Stretching only that rectangle of a smaller
+        view saves the software rasteriser most of the stretch: the head covers about a third of its view."""
+        full = self.viewport(side)
+        box = renderer.drawn_box
+        if box is None:
+            return full
+        X, Y, W, H = full
+        lo, hi = box
+        corners = np.array(
+            [[a, b, c, 1.0] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])]
+        )
+        cam = self.cameras[side]
+        m = cam.projection(W / max(H, 1)) @ cam.view()
+        if pose is not None:
+            m = m @ np.asarray(pose, dtype=np.float64).reshape(4, 4)
+        clip = corners @ m.T
+        if np.any(clip[:, 3] <= 1e-9):
+            return full
+        ndc = clip[:, :2] / clip[:, 3:4]
+        pad = 2.0 + 2.0 / scale  # a texel of the small view and the bilinear footprint, in window pixels
+        x0 = max(X, int(np.floor(X + (ndc[:, 0].min() + 1.0) * 0.5 * W - pad)))
+        x1 = min(X + W, int(np.ceil(X + (ndc[:, 0].max() + 1.0) * 0.5 * W + pad)))
+        y0 = max(Y, int(np.floor(Y + (ndc[:, 1].min() + 1.0) * 0.5 * H - pad)))
+        y1 = min(Y + H, int(np.ceil(Y + (ndc[:, 1].max() + 1.0) * 0.5 * H + pad)))
+        return (x0, y0, max(0, x1 - x0), max(0, y1 - y0))
 
     def _scaled_target(self) -> tuple:
         """The framebuffer the face views are drawn into below full resolution (window-sized, drawn in part),
@@ -731,7 +779,6 @@ class StudioWindow:
                 fragment_shader=shader_source("upscale.frag.glsl"),
             )
             prog["u_image"].value = 0
-            prog["u_texel"].value = (1.0 / self.size[0], 1.0 / self.size[1])
             self._scaled = (self.size, fbo, tex, depth, prog, self.ctx.vertex_array(prog, []))
         _, fbo, tex, _, prog, vao = self._scaled
         return fbo, tex, prog, vao

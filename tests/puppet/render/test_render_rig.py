@@ -160,6 +160,13 @@ def test_both_blends_give_the_rig_face(studio, face, cpu_blend):
             idx = drawn if cpu_blend else slice(None)
             np.testing.assert_allclose(pos[idx], want[idx], atol=1e-4)
             assert np.all(np.abs(np.linalg.norm(normals[drawn], axis=1) - 1.0) < 1e-6)
+            if cpu_blend:  # the box the studio stretches a smaller view by holds every drawn vertex, snugly
+                lo, hi = renderer.drawn_box
+                extent = pos[drawn].max(axis=0) - pos[drawn].min(axis=0)
+                assert np.all(pos[drawn] >= lo - 1e-5) and np.all(pos[drawn] <= hi + 1e-5)
+                assert np.all(hi - lo <= extent + 1e-5)
+            else:
+                assert renderer.drawn_box is None
         if not cpu_blend:
             runs = renderer._surface_runs
             assert 0 < sum(n for _, n in runs) < renderer.mesh.n_vertices  # the skull is not blended again

@@ -74,3 +74,32 @@ def test_the_window_holds_its_frame_rate_by_drawing_the_views_smaller(win):
     assert next_scale(0.55, 20.0) == pytest.approx(MIN_SCALE)  # never below the floor
     assert next_scale(0.7, 59.0) == pytest.approx(0.7)  # near the target: holds still
     assert next_scale(0.7, 80.0) == pytest.approx(0.75) and next_scale(1.0, 200.0) == 1.0
+
+
+def test_a_smaller_view_is_stretched_only_where_the_head_is(win):
+    # below full resolution only the rectangle the head can cover is stretched over the window (the rest of the
+    # view is the cleared background): the same picture as stretching the whole view, for any camera
+    win.adaptive, win.state.playing = False, False
+    cam = win.cameras["left"]
+    home = (cam.yaw, cam.pitch, cam.distance)
+    try:
+        win.render_scale = 0.5
+        for yaw, pitch, zoom in ((0.0, 0.0, 1.0), (55.0, -20.0, 1.0), (-30.0, 10.0, 0.45)):
+            cam.yaw, cam.pitch, cam.distance = home[0] + yaw, home[1] + pitch, home[2] * zoom
+            rect_shot = win.snapshot()
+            rect = win._head_rect("left", win.left, None, 0.5)
+            full = win.viewport("left")
+            win._head_rect = lambda side, *rest: win.viewport(side)  # the whole view, as before
+            try:
+                whole_shot = win.snapshot()
+            finally:
+                del win._head_rect
+            assert np.abs(rect_shot.astype(int) - whole_shot.astype(int)).max() <= 6, (yaw, pitch, zoom)
+            x0, y0, w0, h0 = full
+            x, y, w, h = rect
+            assert x0 <= x and y0 <= y and x + w <= x0 + w0 and y + h <= y0 + h0  # inside the view
+            if zoom == 1.0:
+                assert w * h < 0.8 * w0 * h0  # and, with the head framed, well short of all of it
+    finally:
+        cam.yaw, cam.pitch, cam.distance = home
+        win.render_scale, win.adaptive = 1.0, True
