@@ -124,8 +124,10 @@ class FaceRenderer:
     times over.) ``levels`` is the Loop subdivision level of the surface (3: 1,880 vertices for the default
     face; see :mod:`puppet.render.mesh`); ``cpu_blend`` blends the surface in numpy instead (None: where the
     GL is a software rasteriser, see :func:`software_gl`); ``lod`` draws a rig face at its rig's level of detail
-    (a third of the triangles, :mod:`puppet.render.lod`), as the studio window does there. Each method makes
-    ``ctx`` current first.
+    (a third of the triangles, :mod:`puppet.render.lod`), as the studio window does there; ``vertex_light``
+    (default: with ``lod``) lights the plain surface at its vertices and only finishes each pixel (the eyes and
+    lashes stay lit per pixel), which a software rasteriser's pixels pay for most. Each method makes ``ctx``
+    current first.
     """
 
     def __init__(
@@ -136,6 +138,7 @@ class FaceRenderer:
         levels: int = 3,
         lod: bool = False,
         cpu_blend: bool | None = None,
+        vertex_light: bool | None = None,
     ) -> None:
         self.ctx = ctx
         _activate(ctx)
@@ -165,8 +168,11 @@ class FaceRenderer:
             vertex_shader=shader_source("blend_surface.vert.glsl"), varyings=["v_world", "v_normal"]
         )
         self._blend_wire = ctx.program(vertex_shader=shader_source("blend_wire.vert.glsl"), varyings=["v_world"])
+        self.vertex_light = self._lod if vertex_light is None else bool(vertex_light)
+        light = {"VERTEX_LIGHT": 1} if self.vertex_light else {}
         self._surface_prog = ctx.program(
-            vertex_shader=shader_source("surface.vert.glsl"), fragment_shader=shader_source("surface.frag.glsl")
+            vertex_shader=with_defines(shader_source("surface.vert.glsl"), **light),
+            fragment_shader=with_defines(shader_source("surface.frag.glsl"), **light),
         )
         self._line_prog = ctx.program(
             vertex_shader=shader_source("wire.vert.glsl"),

@@ -4,45 +4,25 @@
 #ifndef DETAIL
 #define DETAIL 0
 #endif
+#ifndef VERTEX_LIGHT  // 1: the plain surface lit at its vertices (surface.vert.glsl), each pixel only finished
+#define VERTEX_LIGHT 0
+#endif
 in vec3 v_view_pos;
 in vec3 v_view_normal;
 in vec4 v_paint;
 in vec4 v_material;
 in vec4 v_detail;
+#if VERTEX_LIGHT
+in vec3 v_lit;
+in float v_gloss;
+in float v_rim;
+#endif
 out vec4 f_color;
 
 uniform sampler2D u_paint;   // albedo (linear) and specular mask, over the rest face's (|x|, y)
 uniform vec4 u_paint_box;    // |x| and y of the map's corner, and its width and height (model units)
 
-// lights in view space, so the face stays lit as the camera orbits
-const vec3 KEY_DIR = normalize(vec3(-0.45, 0.55, 0.70));
-const vec3 FILL_DIR = normalize(vec3(0.75, 0.05, 0.55));
-const vec3 RIM_DIR = normalize(vec3(0.30, 0.45, -0.85));
-const vec3 KEY = vec3(1.00, 0.93, 0.84) * 2.2;
-const vec3 FILL = vec3(0.55, 0.66, 0.86) * 0.75;
-const vec3 RIM = vec3(0.90, 0.92, 1.00) * 0.6;
-
-// Lambert with a little Blinn-Phong: a warm key, a cool fill, a rim and a sky/ground ambient (linear light)
-vec3 shade(vec3 albedo, float spec_mask, float shininess, vec3 n, vec3 v) {
-    float wrap = 0.25;
-    float dk = max((dot(n, KEY_DIR) + wrap) / (1.0 + wrap), 0.0);
-    float df = max((dot(n, FILL_DIR) + wrap) / (1.0 + wrap), 0.0);
-    vec3 sky = vec3(0.36, 0.40, 0.48), ground = vec3(0.20, 0.15, 0.12);
-    vec3 ambient = mix(ground, sky, 0.5 + 0.5 * n.y) * 0.35;
-    vec3 diffuse = albedo * (KEY * dk + FILL * df + ambient);
-    vec3 h = normalize(KEY_DIR + v);
-    float spec = pow(max(dot(n, h), 0.0), shininess) * 0.10 * spec_mask * step(0.0, dot(n, KEY_DIR));
-    float f1 = 1.0 - max(dot(n, v), 0.0);
-    float fres = f1 * f1 * f1;
-    vec3 edge = RIM * fres * max(dot(n, RIM_DIR) + 0.6, 0.0) * 0.5 + albedo * fres * 0.25;
-    return diffuse + KEY * spec + edge;
-}
-
-// linear light to the sRGB written out, with a gentle shoulder instead of clipping
-vec3 display(vec3 color) {
-    color = color / (1.0 + 0.15 * color);
-    return pow(clamp(color, 0.0, 1.0), vec3(1.0 / 2.2));
-}
+#include "lighting.inc.glsl"
 
 #if DETAIL == 1
 // the iris at p (in iris radii from the gaze axis): radial fibres, a light collarette, a dark limbal ring and
@@ -72,13 +52,13 @@ void main() {
 
 #if DETAIL == 1  // the iris, under the clear cornea
     albedo = iris(v_detail.yz, v_detail.w, albedo);
-    f_color = vec4(display(shade(albedo, spec_mask, 28.0, n, v)), 1.0);
+    f_color = vec4(display(shade(albedo, spec_mask, SHININESS, n, v)), 1.0);
 #elif DETAIL == 2  // the eyeball's outer shell: sclera, clear over the iris, wet all over
     {
         float r = length(v_detail.yz);
         float aa = max(fwidth(r), 1e-4);
         float opacity = smoothstep(1.0 - aa, 1.12 + aa, r);
-        vec3 lit = shade(albedo, spec_mask, 28.0, n, v) * opacity;
+        vec3 lit = shade(albedo, spec_mask, SHININESS, n, v) * opacity;
         vec3 h = normalize(KEY_DIR + v);
         float glint = pow(max(dot(n, h), 0.0), 400.0) * 3.0 + pow(max(dot(n, normalize(FILL_DIR + v)), 0.0), 300.0);
         float f1 = 1.0 - max(dot(n, v), 0.0);
@@ -101,7 +81,9 @@ void main() {
         float lit = 0.5 + 0.8 * max(dot(n, KEY_DIR), 0.0);  // no rim or fill: a lash stays dark against the eye
         f_color = vec4(display(albedo * lit) * cover, cover);
     }
+#elif VERTEX_LIGHT
+    f_color = vec4(display(albedo * v_lit + KEY * (v_gloss * spec_mask) + RIM * v_rim), 1.0);
 #else
-    f_color = vec4(display(shade(albedo, spec_mask, 28.0, n, v)), 1.0);
+    f_color = vec4(display(shade(albedo, spec_mask, SHININESS, n, v)), 1.0);
 #endif
 }

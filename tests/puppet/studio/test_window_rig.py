@@ -103,3 +103,26 @@ def test_a_smaller_view_is_stretched_only_where_the_head_is(win):
     finally:
         cam.yaw, cam.pitch, cam.distance = home
         win.render_scale, win.adaptive = 1.0, True
+
+
+def test_on_software_gl_the_skin_is_lit_at_its_vertices_and_looks_the_same(win):
+    from puppet.render.gl import FaceRenderer
+
+    # the window's level of detail lights the plain surface per vertex (the eyes and lashes stay per pixel):
+    # the picture stays the per-pixel one's to within a few levels, almost everywhere
+    assert win.left.vertex_light and win.right.vertex_light
+    win.state.playing = False
+    win.render_scale, win.adaptive = 1.0, False
+    own = (win.left, win.right)
+    per_pixel = [FaceRenderer(win.ctx, r.model, lod=True, vertex_light=False) for r in own]
+    try:
+        vertex_lit = _left_face(win.snapshot(), win)
+        win.left, win.right = per_pixel
+        pixel_lit = _left_face(win.snapshot(), win)
+    finally:
+        win.left, win.right = own
+        win.adaptive = True
+        for r in per_pixel:
+            r.release()
+    diff = np.abs(vertex_lit - pixel_lit).max(axis=2)
+    assert 0.02 < diff.mean() < 2.0 and np.percentile(diff, 99) < 24
