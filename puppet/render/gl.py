@@ -432,6 +432,7 @@ class FaceRenderer:
         self._paint_tex = tex
         for prog in self._surface_programs():
             prog["u_paint_box"].value = tuple(float(b) for b in box)
+        self._paint_box = tuple(float(b) for b in box)
 
     def _surface_programs(self) -> list[moderngl.Program]:
         """The surface programs this face draws with (the plain one and the variants its batches need)."""
@@ -553,9 +554,24 @@ class FaceRenderer:
                 prog["u_paint"].value = 1
                 prog["u_view"].write(view)
                 prog["u_proj"].write(proj)
+            if self.vertex_light:
+                self._surface_prog["u_paint_lod"].value = self._paint_lod(cam, h)
             self._draw_batches()
         if not surface or markers:
             self._draw_wire((w, h), view, proj, overlay=surface)
+
+    def _paint_lod(self, cam: Camera, height: int) -> float:
+        """The painted map's mip level for a face seen by ``cam`` in a viewport ``height`` pixels tall: the
+        whole number nearest log2 of the map's texels to a pixel at the camera's distance. One level for the
+        face, set per frame, instead of one per pixel from its derivatives: a software rasteriser then fetches
+        one level, not two (the face is seen nearly square on; its sides get a little less filtering)."""
+        tex_w = max(int(self._paint_tex.size[0]), 1)
+        texel = self._paint_box[2] / tex_w
+        pixel = 2.0 * cam.distance * np.tan(np.radians(cam.fov) / 2.0) / max(int(height), 1)
+        if texel <= 0 or pixel <= 0:
+            return 0.0
+        levels = int(np.log2(tex_w)) if tex_w > 1 else 0
+        return float(min(max(round(np.log2(pixel / texel)), 0), levels))
 
     @property
     def n_triangles(self) -> int:

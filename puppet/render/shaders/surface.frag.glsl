@@ -21,6 +21,9 @@ out vec4 f_color;
 
 uniform sampler2D u_paint;   // albedo (linear) and specular mask, over the rest face's (|x|, y)
 uniform vec4 u_paint_box;    // |x| and y of the map's corner, and its width and height (model units)
+#if VERTEX_LIGHT && DETAIL == 0
+uniform float u_paint_lod;   // the map's mip level for the whole face this frame (its texels to a pixel there)
+#endif
 
 #include "lighting.inc.glsl"
 
@@ -46,7 +49,11 @@ void main() {
     if (!gl_FrontFacing) n = -n;
     vec3 v = normalize(-v_view_pos);
     vec2 uv = (vec2(abs(v_paint.x), v_paint.y) - u_paint_box.xy) / u_paint_box.zw;
+#if VERTEX_LIGHT && DETAIL == 0
+    vec4 paint = textureLod(u_paint, uv, u_paint_lod);  // linearised when the map is made: no per-pixel pow
+#else
     vec4 paint = texture(u_paint, uv);  // linearised when the map is made: no per-pixel pow
+#endif
     vec3 albedo = mix(v_material.rgb, paint.rgb, v_paint.w);
     float spec_mask = mix(v_material.a, paint.a * 2.5, v_paint.w);
 
