@@ -301,3 +301,22 @@ def write_docs(folder: Path = DOCS) -> list[Path]:
 if __name__ == "__main__":
     for path in write_docs():
         print(path)
+
+
+def test_the_vertex_lit_skin_takes_the_maps_mip_level_from_the_camera(studio, face):
+    from puppet.render.camera import Camera
+    from puppet.render.gl import FaceRenderer
+
+    plain = FaceRenderer(studio.ctx, face)
+    assert not plain.vertex_light  # pictures and videos: lit per pixel
+    plain.release()
+    renderer = FaceRenderer(studio.ctx, face, lod=True)
+    try:
+        assert renderer.vertex_light
+        levels = [renderer._paint_lod(Camera(distance=d), 694) for d in (10.0, 40.0, 80.0, 160.0, 1e6)]
+        assert levels[0] == 0.0  # close up: the full map
+        assert levels[2] - levels[1] == 1.0 and levels[3] - levels[2] == 1.0  # twice as far: one level down
+        assert levels[4] == int(np.log2(renderer._paint_tex.size[0]))  # never past the last level
+        assert renderer._paint_lod(Camera(distance=80.0), 347) == levels[2] + 1  # half the pixels: one more
+    finally:
+        renderer.release()
