@@ -35,6 +35,13 @@ vec3 shade(vec3 albedo, float spec_mask, float shininess, vec3 n, vec3 v) {
 
 // linear light to the sRGB written out, with a gentle shoulder instead of clipping
 vec3 display(vec3 color) {
-    color = color / (1.0 + 0.15 * color);
-    return pow(clamp(color, 0.0, 1.0), vec3(1.0 / 2.2));
+    color = clamp(color / (1.0 + 0.15 * color), 0.0, 1.0);
+#if VERTEX_LIGHT
+    // x^(1/2.2) as sqrt(x) times a cubic in sqrt(x), within 0.64 of one level in 255: three pows a pixel are
+    // a software rasteriser's dearest arithmetic
+    vec3 r = sqrt(color);
+    return r * (1.32279366 + r * (-0.97404408 + r * (1.14850355 + r * -0.49975035)));
+#else
+    return pow(color, vec3(1.0 / 2.2));
+#endif
 }
