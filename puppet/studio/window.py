@@ -66,11 +66,13 @@ class ScaleGovernor:
     except that a step down is not taken where a lower resolution was measured no faster (on a software
     rasteriser whose cost goes with the triangles rather than the pixels, drawing the views smaller and
     stretching them can cost what it saves), and a higher resolution measured about as fast is gone back to.
-    What was measured is forgotten after ``memory`` steps, so a change of load is found again."""
+    A step down that does not pay is followed by one look at the floor, which can (on llvmpipe the views'
+    stretch costs what a little less resolution saves, but half the resolution saves more). What was measured
+    is forgotten after ``memory`` steps, so a change of load is found again."""
 
     target: float = TARGET_FPS
     floor: float = MIN_SCALE
-    memory: int = 20
+    memory: int = 40
     seen: dict[float, tuple[float, int]] = field(default_factory=dict)
     steps: int = 0
 
@@ -87,8 +89,9 @@ class ScaleGovernor:
         new = next_scale(scale, fps, self.target, self.floor)
         if new < scale:
             lower = [f for s, (f, _) in self.seen.items() if s <= new + 1e-9]
-            if lower and max(lower) < 1.05 * fps:  # measured: drawing smaller does not pay here
-                return scale
+            if lower and max(lower) < 1.05 * fps:  # measured: drawing a little smaller does not pay here
+                # but the floor may: the stretch costs the same at any scale, the pixels saved go as its square
+                return self.floor if round(self.floor, 2) not in self.seen else scale
         return new
 
 

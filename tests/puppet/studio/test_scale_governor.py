@@ -28,8 +28,22 @@ def test_where_drawing_smaller_does_not_pay_it_keeps_the_full_picture():
     # the triangles' cost, not the pixels': every scale as fast (a little slower smaller, the stretch)
     seen = settle(lambda s: 50.0 + 3.0 * s, steps=200)
     assert seen[-1] == 1.0
-    assert sum(s == 1.0 for s in seen) > 0.85 * len(seen)  # a short look one step down now and then
-    assert min(seen) >= 0.9
+    assert sum(s == 1.0 for s in seen) > 0.85 * len(seen)  # a short look down now and then
+    assert {round(s, 2) for s in seen} <= {
+        1.0,
+        0.95,
+        MIN_SCALE,
+    }  # one step down, then the floor, each measured no faster
+
+
+def test_where_only_the_floor_pays_it_finds_the_floor():
+    # llvmpipe's case: the stretch of a smaller view costs a fixed 3 ms, the heads' pixels 9 ms at full size
+    def fps_at(s: float) -> float:
+        return 1000.0 / (9.5 + 9.0 * s * s + (3.0 if s < 1.0 else 0.0))
+
+    assert fps_at(0.95) < fps_at(1.0) < 60.0 < fps_at(MIN_SCALE)
+    seen = settle(fps_at, steps=200)
+    assert seen[-1] == MIN_SCALE and sum(s == MIN_SCALE for s in seen) > 0.9 * len(seen)
 
 
 def test_a_faster_machine_goes_back_up_and_a_slower_one_down_again():
