@@ -243,6 +243,7 @@ class StudioWindow:
         1 the views are drawn smaller and stretched over their viewports. Adjusted every half second while
         ``adaptive``; set it (and ``adaptive`` False) to fix it."""
         self._scaled: tuple | None = None
+        self._upscale: tuple | None = None
         self.left = FaceRenderer(self.ctx, model, levels=levels, lod=self.adaptive)
         self.right = FaceRenderer(self.ctx, self._right_model(), levels=levels, lod=self.adaptive)
         self._revision = self.editor.revision
@@ -688,19 +689,23 @@ class StudioWindow:
             # the blend passes first: run mid-frame, they make a software rasteriser flush a half-drawn frame
             renderer.prepare(coeffs, draw_as, markers)
         scale = self.render_scale
-        if scale < 1.0:
-            fbo, tex, up, up_vao = self._scaled_target()
-            fbo.use()
+        views = []
+        if scale < 1.0:  # each view drawn into a framebuffer of its own, that view's size at this scale
+            for side, _, _ in faces:
+                x, y, vw, vh = self.viewport(side)
+                views.append((max(1, round(vw * scale)), max(1, round(vh * scale))))
+            targets, up, up_vao = self._scaled_target(views)
         else:
             self.target.use()
-        ctx.viewport = (0, 0, w, h)
-        ctx.clear(*VIEW_BG, 1.0, depth=1.0)
-        views = []
-        for side, renderer, coeffs in faces:
+            ctx.viewport = (0, 0, w, h)
+            ctx.clear(*VIEW_BG, 1.0, depth=1.0)
+        for i, (side, renderer, coeffs) in enumerate(faces):
             vp = self.viewport(side)
             if scale < 1.0:
-                vp = tuple(max(1, round(v * scale)) if i >= 2 else round(v * scale) for i, v in enumerate(vp))
-            views.append(vp)
+                targets[i][0].use()
+                vp = (0, 0, *views[i])
+                ctx.viewport = vp
+                ctx.clear(*VIEW_BG, 1.0, depth=1.0)  # the whole framebuffer: a clear, not a draw
             renderer.draw(coeffs, vp, self.cameras[side], draw_as, markers, pose=poses[side])
         ctx.disable(moderngl.DEPTH_TEST)
         if self.overlap:
@@ -717,8 +722,7 @@ class StudioWindow:
             self.target.use()
             ctx.viewport = (0, 0, w, h)
             ctx.clear(*VIEW_BG, 1.0)
-            tex.use(0)
-            for (side, renderer, _), (x, y, vw, vh) in zip(faces, views, strict=True):
+            for (side, renderer, _), (_, tex) in zip(faces, targets, strict=True):
                 full = self.viewport(side)
                 X, Y, W, H = full
                 rect = self._head_rect(side, renderer, poses[side], scale) if draw_as == "surface" else full
@@ -726,10 +730,8 @@ class StudioWindow:
                     continue
                 rx, ry, rw, rh = rect
                 ctx.viewport = rect
-                # the rectangle's part of the small view, and the view itself (sampling stays inside it)
-                sx, sy = x + (rx - X) * vw / W, y + (ry - Y) * vh / H
-                up["u_source"].value = (sx / w, sy / h, rw * vw / W / w, rh * vh / H / h)
-                up["u_clamp"].value = ((x + 0.5) / w, (y + 0.5) / h, (x + vw - 0.5) / w, (y + vh - 0.5) / h)
+                tex.use(0)  # clamped to its edge: sampling stays inside the view with no test a pixel
+                up["u_source"].value = ((rx - X) / W, (ry - Y) / H, rw / W, rh / H)
                 up_vao.render(moderngl.TRIANGLES, vertices=3)
             ctx.viewport = (0, 0, w, h)
         self.overlay.flush(w, h)
@@ -763,32 +765,40 @@ class StudioWindow:
         y1 = min(Y + H, int(np.ceil(Y + (ndc[:, 1].max() + 1.0) * 0.5 * H + pad)))
         return (x0, y0, max(0, x1 - x0), max(0, y1 - y0))
 
-    def _scaled_target(self) -> tuple:
-        """The framebuffer the face views are drawn into below full resolution (window-sized, drawn in part),
-        its colour texture and the program that stretches it over the window; made once per window size."""
-        if self._scaled is None or self._scaled[0] != self.size:
+    def _scaled_target(self, views: list[tuple[int, int]]) -> tuple:
+        """Below full resolution: a framebuffer per face view, ``views`` giving their sizes (its colour texture
+        clamped to its edges, so the stretch needs no test a pixel, and cleared whole, which a software
+        rasteriser does at once where it draws a partial clear), and the program that stretches a view over the
+        window; made again when the sizes change (a new scale or window size)."""
+        key = tuple(views)
+        if self._scaled is None or self._scaled[0] != key:
             import moderngl
 
+            self._release_scaled()
+            objects, targets = [], []
+            for size in views:
+                tex = self.ctx.texture(size, 4)
+                tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+                tex.repeat_x = tex.repeat_y = False
+                depth = self.ctx.depth_renderbuffer(size)
+                fbo = self.ctx.framebuffer(color_attachments=[tex], depth_attachment=depth)
+                targets.append((fbo, tex))
+                objects += [tex, depth, fbo]
+            self._scaled = (key, targets, objects)
+        if self._upscale is None:  # the program outlives the framebuffers: a new scale compiles nothing
             from puppet.render.shader_source import shader_source
 
-            self._release_scaled()
-            tex = self.ctx.texture(self.size, 4)
-            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
-            tex.repeat_x = tex.repeat_y = False
-            depth = self.ctx.depth_renderbuffer(self.size)
-            fbo = self.ctx.framebuffer(color_attachments=[tex], depth_attachment=depth)
             prog = self.ctx.program(
                 vertex_shader=shader_source("background.vert.glsl"),  # one triangle over the viewport
                 fragment_shader=shader_source("upscale.frag.glsl"),
             )
             prog["u_image"].value = 0
-            self._scaled = (self.size, fbo, tex, depth, prog, self.ctx.vertex_array(prog, []))
-        _, fbo, tex, _, prog, vao = self._scaled
-        return fbo, tex, prog, vao
+            self._upscale = (prog, self.ctx.vertex_array(prog, []))
+        return self._scaled[1], *self._upscale
 
     def _release_scaled(self) -> None:
         if self._scaled is not None:
-            for obj in reversed(self._scaled[1:]):
+            for obj in reversed(self._scaled[2]):
                 obj.release()
             self._scaled = None
 
@@ -1077,6 +1087,10 @@ class StudioWindow:
             self.senders.close()
         self.overlay.release()
         self._release_scaled()
+        if self._upscale is not None:
+            for obj in reversed(self._upscale):
+                obj.release()
+            self._upscale = None
         self.left.release()
         self.right.release()
         if self.offscreen:
