@@ -27,6 +27,8 @@ the painted albedo in :mod:`puppet.render.paint`.
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Sequence
 
 import moderngl
@@ -85,29 +87,29 @@ def software_gl(ctx: moderngl.Context) -> bool:
     return any(word in name for word in ("llvmpipe", "softpipe", "swiftshader"))
 
 
-_GL_FLUSH: list = []
+@functools.cache
+def _gl_flush_function():
+    """The GL library's ``glFlush`` (glvnd dispatches it to the current context), or None where none is found."""
+    import ctypes
+    import ctypes.util
+
+    for name in ("libGL.so.1", "libOpenGL.so.0", ctypes.util.find_library("GL")):
+        if not name:
+            continue
+        try:
+            fn = ctypes.CDLL(name).glFlush
+        except (OSError, AttributeError):
+            continue
+        fn.restype, fn.argtypes = None, []
+        return fn
+    return None
 
 
 def gl_flush() -> bool:
     """Hand the GL commands issued so far to the driver without waiting for them (``glFlush``), so that a
     software rasteriser draws them on its own threads while Python goes on with the frame; False where no GL
-    library was found to call (moderngl 5 has no flush of its own; glvnd dispatches to the current context)."""
-    if not _GL_FLUSH:
-        import ctypes
-        import ctypes.util
-
-        fn = None
-        for name in ("libGL.so.1", "libOpenGL.so.0", ctypes.util.find_library("GL")):
-            if not name:
-                continue
-            try:
-                fn = ctypes.CDLL(name).glFlush
-            except (OSError, AttributeError):
-                continue
-            fn.restype, fn.argtypes = None, []
-            break
-        _GL_FLUSH.append(fn)
-    fn = _GL_FLUSH[0]
+    library was found to call (moderngl 5 has no flush of its own)."""
+    fn = _gl_flush_function()
     if fn is None:
         return False
     fn()
@@ -430,9 +432,9 @@ class FaceRenderer:
         tex.build_mipmaps()
         tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
         self._paint_tex = tex
-        for prog in self._surface_programs():
-            prog["u_paint_box"].value = tuple(float(b) for b in box)
         self._paint_box = tuple(float(b) for b in box)
+        for prog in self._surface_programs():
+            prog["u_paint_box"].value = self._paint_box
 
     def _surface_programs(self) -> list[moderngl.Program]:
         """The surface programs this face draws with (the plain one and the variants its batches need)."""
@@ -567,11 +569,11 @@ class FaceRenderer:
         one level, not two (the face is seen nearly square on; its sides get a little less filtering)."""
         tex_w = max(int(self._paint_tex.size[0]), 1)
         texel = self._paint_box[2] / tex_w
-        pixel = 2.0 * cam.distance * np.tan(np.radians(cam.fov) / 2.0) / max(int(height), 1)
+        pixel = 2.0 * cam.distance * math.tan(math.radians(cam.fov) / 2.0) / max(int(height), 1)
         if texel <= 0 or pixel <= 0:
             return 0.0
-        levels = int(np.log2(tex_w)) if tex_w > 1 else 0
-        return float(min(max(round(np.log2(pixel / texel)), 0), levels))
+        levels = int(math.log2(tex_w))
+        return float(min(max(round(math.log2(pixel / texel)), 0), levels))
 
     @property
     def n_triangles(self) -> int:

@@ -692,7 +692,7 @@ class StudioWindow:
         views = []
         if scale < 1.0:  # each view drawn into a framebuffer of its own, that view's size at this scale
             for side, _, _ in faces:
-                x, y, vw, vh = self.viewport(side)
+                _, _, vw, vh = self.viewport(side)
                 views.append((max(1, round(vw * scale)), max(1, round(vh * scale))))
             targets, up, up_vao = self._scaled_target(views)
         else:

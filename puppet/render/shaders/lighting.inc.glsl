@@ -12,7 +12,7 @@ const float SHININESS = 28.0;  // the specular lobe of every surface but the eye
 
 // Lambert with a little Blinn-Phong: a warm key, a cool fill, a rim and a sky/ground ambient (linear light),
 // for unit normal n and direction to the eye v: the light is albedo * lit + spec_mask * gloss * KEY + rim * RIM
-void light_terms(vec3 n, vec3 v, float shininess, out vec3 lit, out float gloss, out float rim) {
+void light_terms(vec3 n, vec3 v, out vec3 lit, out float gloss, out float rim) {
     float wrap = 0.25;
     float dk = max((dot(n, KEY_DIR) + wrap) / (1.0 + wrap), 0.0);
     float df = max((dot(n, FILL_DIR) + wrap) / (1.0 + wrap), 0.0);
@@ -22,14 +22,14 @@ void light_terms(vec3 n, vec3 v, float shininess, out vec3 lit, out float gloss,
     float f1 = 1.0 - max(dot(n, v), 0.0);
     float fres = f1 * f1 * f1;
     lit = KEY * dk + FILL * df + ambient + fres * 0.25;
-    gloss = pow(max(dot(n, h), 0.0), shininess) * 0.10 * step(0.0, dot(n, KEY_DIR));  // of the key light
+    gloss = pow(max(dot(n, h), 0.0), SHININESS) * 0.10 * step(0.0, dot(n, KEY_DIR));  // of the key light
     rim = fres * max(dot(n, RIM_DIR) + 0.6, 0.0) * 0.5;  // of the rim light
 }
 
-vec3 shade(vec3 albedo, float spec_mask, float shininess, vec3 n, vec3 v) {
+vec3 shade(vec3 albedo, float spec_mask, vec3 n, vec3 v) {
     vec3 lit;
     float gloss, rim;
-    light_terms(n, v, shininess, lit, gloss, rim);
+    light_terms(n, v, lit, gloss, rim);
     return albedo * lit + KEY * (gloss * spec_mask) + RIM * rim;
 }
 

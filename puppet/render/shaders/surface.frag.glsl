@@ -59,13 +59,13 @@ void main() {
 
 #if DETAIL == 1  // the iris, under the clear cornea
     albedo = iris(v_detail.yz, v_detail.w, albedo);
-    f_color = vec4(display(shade(albedo, spec_mask, SHININESS, n, v)), 1.0);
+    f_color = vec4(display(shade(albedo, spec_mask, n, v)), 1.0);
 #elif DETAIL == 2  // the eyeball's outer shell: sclera, clear over the iris, wet all over
     {
         float r = length(v_detail.yz);
         float aa = max(fwidth(r), 1e-4);
         float opacity = smoothstep(1.0 - aa, 1.12 + aa, r);
-        vec3 lit = shade(albedo, spec_mask, SHININESS, n, v) * opacity;
+        vec3 lit = shade(albedo, spec_mask, n, v) * opacity;
         vec3 h = normalize(KEY_DIR + v);
         float glint = pow(max(dot(n, h), 0.0), 400.0) * 3.0 + pow(max(dot(n, normalize(FILL_DIR + v)), 0.0), 300.0);
         float f1 = 1.0 - max(dot(n, v), 0.0);
@@ -91,6 +91,6 @@ void main() {
 #elif VERTEX_LIGHT
     f_color = vec4(display(albedo * v_lit + KEY * (v_gloss * spec_mask) + RIM * v_rim), 1.0);
 #else
-    f_color = vec4(display(shade(albedo, spec_mask, SHININESS, n, v)), 1.0);
+    f_color = vec4(display(shade(albedo, spec_mask, n, v)), 1.0);
 #endif
 }

@@ -32,7 +32,7 @@ void main() {
     vec3 n = normalize(v_view_normal);
     vec3 v = normalize(-vp.xyz);
     if (dot(n, v) < 0.0) n = -n;  // the side seen, as gl_FrontFacing turns it per pixel
-    light_terms(n, v, SHININESS, v_lit, v_gloss, v_rim);
+    light_terms(n, v, v_lit, v_gloss, v_rim);
 #endif
     gl_Position = u_proj * vp;
 }
